@@ -1,0 +1,3 @@
+"""EdgeNavMamba: Mamba object detection and box-state PPO navigation for edge robots."""
+
+__version__ = "0.1.0"

@@ -1,0 +1,434 @@
+"""EdgeNavMamba: a hierarchical Lite-Conv-SSM backbone with a dense box head.
+
+Paper: "EdgeNavMamba: Mamba-Optimized Object Detection for Energy-Efficient Edge Devices", §IV-B.
+
+Layout (timm style): small blocks, then the stage, then the model, then the builder and the
+registered variants. Everything is NCHW; only the layers that mix channels per token
+(LayerNorm, the out-projection) move channels last for a moment.
+
+Shapes at 224x224 for the student: patch embedding 4x4 -> 56x56x32, then four stages at strides
+4 / 8 / 16 / 32 with 32 / 64 / 128 / 256 channels, then a head that predicts boxes on the
+stride-8 grid (28x28 cells), so several objects of one class can be found in one frame.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+import torch.nn.functional as F
+from timm.layers import LayerNorm2d
+from timm.models import build_model_with_cfg, generate_default_cfgs, register_model
+from torch import Tensor, nn
+
+from edgenavmamba.errors import InputShapeError
+from edgenavmamba.models.selective_scan import NUM_DIRECTIONS, SCAN_BACKENDS, ScanBackend, selective_scan_2d, softplus
+
+__all__ = ["DEFAULT_D_STATE", "EdgeNavMamba", "LiteConvSSMBlock", "LiteSS2D", "S6Core"]
+
+#: The default SSM state size. Chosen on measured latency; see README "Choosing d_state".
+DEFAULT_D_STATE = 1
+#: Total stride of the backbone: input sides must be multiples of it.
+MAX_STRIDE = 32
+
+
+# --------------------------------------------------------------------------------------------
+# Blocks
+# --------------------------------------------------------------------------------------------
+class S6Core(nn.Module):
+    """The weights of one selective-scan core: token projections to (delta, B, C), A and D.
+
+    Initialised as in Mamba / VMamba: ``A = -[1..N]``, ``D = 1``, and the delta bias the inverse
+    softplus of a step drawn log-uniform in ``[dt_min, dt_max]``.
+    """
+
+    def __init__(
+        self,
+        d_inner: int,
+        d_state: int,
+        dt_rank: int,
+        dt_min: float = 1e-3,
+        dt_max: float = 0.1,
+        dt_init_floor: float = 1e-4,
+    ) -> None:
+        super().__init__()
+        self.d_state = d_state
+        self.dt_rank = dt_rank
+        self.x_proj = nn.Linear(d_inner, dt_rank + 2 * d_state, bias=False)
+        self.dt_proj = nn.Linear(dt_rank, d_inner, bias=True)
+        self.A_log = nn.Parameter(torch.log(torch.arange(1, d_state + 1, dtype=torch.float32)).repeat(d_inner, 1))
+        self.D = nn.Parameter(torch.ones(d_inner))
+
+        nn.init.uniform_(self.dt_proj.weight, -(dt_rank**-0.5), dt_rank**-0.5)
+        dt = torch.exp(torch.rand(d_inner) * (math.log(dt_max) - math.log(dt_min)) + math.log(dt_min))
+        dt = dt.clamp(min=dt_init_floor)
+        with torch.no_grad():
+            self.dt_proj.bias.copy_(dt + torch.log(-torch.expm1(-dt)))
+
+    def project(self, tokens: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Per-token scan inputs: ``(b, d_inner, L)`` -> delta ``(b, d_inner, L)``, B and C ``(b, N, L)``."""
+        x_dbl = self.x_proj.weight @ tokens
+        dt_low, B, C = x_dbl.split([self.dt_rank, self.d_state, self.d_state], dim=1)
+        delta = softplus(self.dt_proj.weight @ dt_low + self.dt_proj.bias.unsqueeze(-1))
+        return delta, B, C
+
+    @property
+    def A(self) -> Tensor:
+        return -torch.exp(self.A_log)
+
+
+class LiteSS2D(nn.Module):
+    """Lite 2-D selective scan: the SSM branch of a Lite-Conv-SSM block.
+
+    in-projection -> row-wise (1xk) and column-wise (kx1) depthwise convs -> SiLU -> scan expanding
+    (4 directions) -> S6 -> scan merging (sum) -> LayerNorm -> out-projection.
+
+    With ``shared_directions=True`` one S6 core serves all four directions ("Lite"). Its delta, B
+    and C do not depend on the direction, so they are projected once per token and only reordered.
+    ``shared_directions=False`` keeps four cores (the *unshared directions* ablation, as VMamba).
+    """
+
+    def __init__(
+        self,
+        dim: int,
+        d_state: int = DEFAULT_D_STATE,
+        expand: float = 2.0,
+        conv_kernel: int = 3,
+        dt_rank: int | None = None,
+        shared_directions: bool = True,
+        scan_backend: ScanBackend = "chunked",
+        scan_chunk_size: int = 8,
+    ) -> None:
+        super().__init__()
+        if scan_backend not in SCAN_BACKENDS:
+            raise ValueError(f"unknown scan backend {scan_backend!r}; choose one of {SCAN_BACKENDS}")
+        d_inner = int(expand * dim)
+        self.d_inner = d_inner
+        self.d_state = d_state
+        self.shared_directions = shared_directions
+        self.scan_backend: ScanBackend = scan_backend
+        self.scan_chunk_size = scan_chunk_size
+        pad = conv_kernel // 2
+        self.in_proj = nn.Conv2d(dim, d_inner, 1, bias=False)
+        self.row_conv = nn.Conv2d(d_inner, d_inner, (1, conv_kernel), padding=(0, pad), groups=d_inner)
+        self.col_conv = nn.Conv2d(d_inner, d_inner, (conv_kernel, 1), padding=(pad, 0), groups=d_inner)
+        self.act = nn.SiLU()
+        dt_rank = dt_rank or math.ceil(dim / 16)
+        num_cores = 1 if shared_directions else NUM_DIRECTIONS
+        self.cores = nn.ModuleList(S6Core(d_inner, d_state, dt_rank) for _ in range(num_cores))
+        self.out_norm = nn.LayerNorm(d_inner)
+        self.out_proj = nn.Linear(d_inner, dim, bias=False)
+
+    def forward(self, x: Tensor) -> Tensor:
+        batch, dim, height, width = x.shape
+        tokens = self.act(self.col_conv(self.row_conv(self.in_proj(x)))).flatten(2)
+        if self.shared_directions:
+            delta, B, C = self.cores[0].project(tokens)
+        else:
+            projections = [core.project(tokens) for core in self.cores]
+            delta, B, C = (torch.stack(parts, dim=1) for parts in zip(*projections, strict=True))
+        A = torch.stack([core.A for core in self.cores])
+        D = torch.stack([core.D for core in self.cores])
+        y = selective_scan_2d(
+            tokens, delta, A, B, C, D, height, width, backend=self.scan_backend, chunk_size=self.scan_chunk_size
+        )
+        y = self.out_proj(self.out_norm(y.transpose(1, 2)))
+        return y.transpose(1, 2).reshape(batch, dim, height, width)
+
+
+class DepthwiseSeparable(nn.Sequential):
+    """Depthwise 3x3 -> BN -> pointwise -> BN -> SiLU."""
+
+    def __init__(self, in_dim: int, out_dim: int) -> None:
+        super().__init__(
+            nn.Conv2d(in_dim, in_dim, 3, padding=1, groups=in_dim, bias=False),
+            nn.BatchNorm2d(in_dim),
+            nn.Conv2d(in_dim, out_dim, 1, bias=False),
+            nn.BatchNorm2d(out_dim),
+            nn.SiLU(),
+        )
+
+
+class ConvBranch(nn.Sequential):
+    """Local features: ``depth`` depthwise-separable convs (MedMamba's two 3x3 convs, factorised)."""
+
+    def __init__(self, dim: int, depth: int = 2) -> None:
+        super().__init__(*(DepthwiseSeparable(dim, dim) for _ in range(depth)))
+
+
+def channel_shuffle(x: Tensor, groups: int) -> Tensor:
+    """Interleave the channels of ``groups`` equal groups (ShuffleNet)."""
+    batch, channels, height, width = x.shape
+    return x.view(batch, groups, channels // groups, height, width).transpose(1, 2).reshape(x.shape)
+
+
+class LiteConvSSMBlock(nn.Module):
+    """Half the channels take the SSM branch (norm -> LiteSS2D), half the conv branch; the halves
+    are concatenated, channel-shuffled and added to the input (as MedMamba's SS_Conv_SSM).
+
+    ``use_ssm=False`` is the *no-SSM* ablation: the SSM branch is removed and one conv branch
+    spans all channels, which keeps the parameter count close to the full block's.
+    """
+
+    def __init__(
+        self,
+        dim: int,
+        d_state: int = DEFAULT_D_STATE,
+        expand: float = 2.0,
+        shared_directions: bool = True,
+        use_ssm: bool = True,
+        conv_depth: int = 2,
+        scan_backend: ScanBackend = "chunked",
+        scan_chunk_size: int = 8,
+    ) -> None:
+        super().__init__()
+        if not use_ssm:
+            self.norm, self.ssm = None, None
+            self.conv = ConvBranch(dim, conv_depth)
+            return
+        if dim % 2:
+            raise ValueError(f"block width must be even to split between the branches, got {dim}")
+        half = dim // 2
+        self.norm = LayerNorm2d(half)
+        self.ssm = LiteSS2D(
+            half,
+            d_state=d_state,
+            expand=expand,
+            shared_directions=shared_directions,
+            scan_backend=scan_backend,
+            scan_chunk_size=scan_chunk_size,
+        )
+        self.conv = ConvBranch(half, conv_depth)
+
+    def forward(self, x: Tensor) -> Tensor:
+        if self.ssm is None:
+            return x + self.conv(x)
+        global_half, local_half = x.chunk(2, dim=1)
+        out = torch.cat([self.ssm(self.norm(global_half)), self.conv(local_half)], dim=1)
+        return x + channel_shuffle(out, 2)
+
+
+class PatchEmbed(nn.Sequential):
+    """Stride-4 patch embedding as two 3x3 stride-2 convs (VMamba v2's stem), then LayerNorm.
+
+    Overlapping patches keep the edges of small, far boxes that a 4x4 patchify would cut.
+    """
+
+    def __init__(self, in_chans: int, dim: int) -> None:
+        super().__init__(
+            nn.Conv2d(in_chans, dim // 2, 3, stride=2, padding=1, bias=False),
+            nn.BatchNorm2d(dim // 2),
+            nn.SiLU(),
+            nn.Conv2d(dim // 2, dim, 3, stride=2, padding=1),
+            LayerNorm2d(dim),
+        )
+
+
+class PatchMerging(nn.Sequential):
+    """Halve H and W, double C: LayerNorm, then a 2x2 stride-2 conv (= concat 2x2 + linear)."""
+
+    def __init__(self, dim: int, out_dim: int) -> None:
+        super().__init__(LayerNorm2d(dim), nn.Conv2d(dim, out_dim, 2, stride=2, bias=False))
+
+
+class EdgeNavMambaStage(nn.Module):
+    """Optional patch merging, then ``depth`` Lite-Conv-SSM blocks."""
+
+    def __init__(self, in_dim: int, dim: int, depth: int, downsample: bool, **block_kwargs) -> None:
+        super().__init__()
+        self.downsample = PatchMerging(in_dim, dim) if downsample else nn.Identity()
+        self.blocks = nn.Sequential(*(LiteConvSSMBlock(dim, **block_kwargs) for _ in range(depth)))
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.blocks(self.downsample(x))
+
+
+class DetectionHead(nn.Module):
+    """Dense anchor-free head on the stride-8 grid, fed by a light top-down FPN.
+
+    The paper's head ("depthwise + pointwise convolutions, pooling and a linear layer") finds one
+    object per image; real scenes hold several boxes of a class, so every cell of the stride-8 grid
+    predicts an objectness logit, class logits and distances to the four box sides (FCOS style).
+    Outputs ``(batch, cells, 4 + 1 + num_classes)``: ``x1, y1, x2, y2`` normalised to [0, 1], then
+    the objectness logit, then the class logits.
+    """
+
+    def __init__(self, in_dims: Sequence[int], num_classes: int, head_dim: int, tower_depth: int = 3) -> None:
+        super().__init__()
+        self.num_classes = num_classes
+        self.stride = 8
+        # Lateral 1x1 convs for the stride-8/16/32 maps (stages 2-4).
+        self.lateral = nn.ModuleList(nn.Conv2d(d, head_dim, 1, bias=False) for d in in_dims[1:])
+        self.fuse = nn.ModuleList(DepthwiseSeparable(head_dim, head_dim) for _ in in_dims[1:-1])
+        self.tower = nn.Sequential(*(DepthwiseSeparable(head_dim, head_dim) for _ in range(tower_depth)))
+        self.predict = nn.Conv2d(head_dim, 4 + 1 + num_classes, 1)
+        nn.init.constant_(self.predict.bias[4], -4.0)  # few cells hold an object: start near p=0.02
+
+    def forward(self, features: Sequence[Tensor], image_size: tuple[int, int]) -> Tensor:
+        maps = [lateral(f) for lateral, f in zip(self.lateral, features[1:], strict=True)]
+        x = maps[-1]
+        for fuse, lateral_map in zip(reversed(self.fuse), reversed(maps[:-1]), strict=True):
+            x = fuse(lateral_map + F.interpolate(x, size=lateral_map.shape[-2:], mode="nearest"))
+        raw = self.predict(self.tower(x))
+        return self.decode(raw, image_size)
+
+    def decode(self, raw: Tensor, image_size: tuple[int, int]) -> Tensor:
+        rows, cols = raw.shape[-2:]
+        img_h, img_w = image_size
+        ys = (torch.arange(rows, dtype=raw.dtype, device=raw.device) + 0.5) * self.stride / img_h
+        xs = (torch.arange(cols, dtype=raw.dtype, device=raw.device) + 0.5) * self.stride / img_w
+        scale = raw.new_tensor([self.stride / img_w, self.stride / img_h] * 2).view(1, 4, 1, 1)
+        ltrb = F.softplus(raw[:, :4]) * scale
+        cx, cy = xs.view(1, 1, cols), ys.view(1, rows, 1)
+        boxes = torch.stack([cx - ltrb[:, 0], cy - ltrb[:, 1], cx + ltrb[:, 2], cy + ltrb[:, 3]], dim=1)
+        out = torch.cat([boxes, raw[:, 4:]], dim=1)
+        return out.flatten(2).transpose(1, 2)
+
+
+# --------------------------------------------------------------------------------------------
+# Model
+# --------------------------------------------------------------------------------------------
+class EdgeNavMamba(nn.Module):
+    """The EdgeNavMamba detector: patch embedding, four stages, dense box head.
+
+    ``forward_features`` returns the per-stage maps (strides 4, 8, 16, 32), which distillation and
+    profilers use; ``forward_head`` turns them into predictions; ``forward`` does both.
+    """
+
+    def __init__(
+        self,
+        num_classes: int = 3,
+        in_chans: int = 3,
+        dims: Sequence[int] = (32, 64, 128, 256),
+        depths: Sequence[int] = (2, 2, 4, 2),
+        d_state: int = DEFAULT_D_STATE,
+        expand: float = 2.0,
+        shared_directions: bool = True,
+        use_ssm: bool = True,
+        head_dim: int = 64,
+        head_depth: int = 3,
+        conv_depth: int = 2,
+        scan_backend: ScanBackend = "chunked",
+        scan_chunk_size: int = 8,
+    ) -> None:
+        super().__init__()
+        if len(dims) != 4 or len(depths) != 4:
+            raise ValueError(f"dims and depths need four entries (one per stage), got {dims} and {depths}")
+        self.num_classes = num_classes
+        self.in_chans = in_chans
+        self.dims = tuple(dims)
+        self.patch_embed = PatchEmbed(in_chans, dims[0])
+        block_kwargs = dict(
+            d_state=d_state,
+            expand=expand,
+            shared_directions=shared_directions,
+            use_ssm=use_ssm,
+            conv_depth=conv_depth,
+            scan_backend=scan_backend,
+            scan_chunk_size=scan_chunk_size,
+        )
+        self.stages = nn.ModuleList(
+            EdgeNavMambaStage(dims[max(i - 1, 0)], dims[i], depths[i], downsample=i > 0, **block_kwargs)
+            for i in range(4)
+        )
+        self.head = DetectionHead(dims, num_classes, head_dim, head_depth)
+        self.feature_info = [
+            dict(num_chs=d, reduction=4 * 2**i, module=f"stages.{i}") for i, d in enumerate(dims)
+        ]
+
+    def set_scan_backend(self, backend: ScanBackend) -> None:
+        """Switch every LiteSS2D to another scan backend (weights are unchanged)."""
+        if backend not in SCAN_BACKENDS:
+            raise ValueError(f"unknown scan backend {backend!r}; choose one of {SCAN_BACKENDS}")
+        for module in self.modules():
+            if isinstance(module, LiteSS2D):
+                module.scan_backend = backend
+
+    def check_input(self, x: Tensor) -> None:
+        if x.ndim != 4 or x.shape[1] != self.in_chans or x.shape[2] % MAX_STRIDE or x.shape[3] % MAX_STRIDE:
+            raise InputShapeError(
+                f"expected images of shape (batch, {self.in_chans}, H, W) with H and W multiples of "
+                f"{MAX_STRIDE}, e.g. (1, {self.in_chans}, 224, 224); got {tuple(x.shape)}"
+            )
+
+    def forward_features(self, x: Tensor) -> list[Tensor]:
+        self.check_input(x)
+        x = self.patch_embed(x)
+        features = []
+        for stage in self.stages:
+            x = stage(x)
+            features.append(x)
+        return features
+
+    def forward_head(self, features: Sequence[Tensor], image_size: tuple[int, int]) -> Tensor:
+        return self.head(features, image_size)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.forward_head(self.forward_features(x), (x.shape[-2], x.shape[-1]))
+
+
+# --------------------------------------------------------------------------------------------
+# Builder and registered variants
+# --------------------------------------------------------------------------------------------
+def _create_edgenavmamba(variant: str, pretrained: bool = False, **kwargs) -> EdgeNavMamba:
+    return build_model_with_cfg(EdgeNavMamba, variant, pretrained, **kwargs)
+
+
+def _cfg(**kwargs) -> dict:
+    return {
+        "num_classes": 3,
+        "input_size": (3, 224, 224),
+        "mean": (0.485, 0.456, 0.406),
+        "std": (0.229, 0.224, 0.225),
+        "first_conv": "patch_embed.0",
+        "classifier": "head.predict",
+        "license": "apache-2.0",
+        **kwargs,
+    }
+
+
+default_cfgs = generate_default_cfgs(
+    {
+        "edgenavmamba_teacher": _cfg(),
+        "edgenavmamba_student": _cfg(),
+        "edgenavmamba_student_nossm": _cfg(),
+        "edgenavmamba_student_unshared": _cfg(),
+        "edgenavmamba_tiny": _cfg(),
+    }
+)
+
+_STUDENT = dict(dims=(32, 64, 128, 256), depths=(2, 2, 4, 2), head_dim=96)
+_TEACHER = dict(dims=(64, 128, 256, 512), depths=(2, 2, 4, 2), head_dim=192)
+
+
+@register_model
+def edgenavmamba_teacher(pretrained: bool = False, **kwargs) -> EdgeNavMamba:
+    """Teacher: the student's design at twice the width (paper Table II: 2.4M params, 0.47 G)."""
+    return _create_edgenavmamba("edgenavmamba_teacher", pretrained, **{**_TEACHER, **kwargs})
+
+
+@register_model
+def edgenavmamba_student(pretrained: bool = False, **kwargs) -> EdgeNavMamba:
+    """Student: depths [2, 2, 4, 2], dims (32, 64, 128, 256) (paper Table II: 639k params, 0.15 G)."""
+    return _create_edgenavmamba("edgenavmamba_student", pretrained, **{**_STUDENT, **kwargs})
+
+
+@register_model
+def edgenavmamba_student_nossm(pretrained: bool = False, **kwargs) -> EdgeNavMamba:
+    """Ablation: the student with the SSM branch removed (conv branch only)."""
+    return _create_edgenavmamba("edgenavmamba_student_nossm", pretrained, **{**_STUDENT, "use_ssm": False, **kwargs})
+
+
+@register_model
+def edgenavmamba_student_unshared(pretrained: bool = False, **kwargs) -> EdgeNavMamba:
+    """Ablation: the student with four S6 cores per LiteSS2D, one per direction (as VMamba)."""
+    args = {**_STUDENT, "shared_directions": False, **kwargs}
+    return _create_edgenavmamba("edgenavmamba_student_unshared", pretrained, **args)
+
+
+@register_model
+def edgenavmamba_tiny(pretrained: bool = False, **kwargs) -> EdgeNavMamba:
+    """A few-thousand-parameter variant for tests."""
+    args = {"dims": (8, 16, 32, 64), "depths": (1, 1, 1, 1), "head_dim": 16, "head_depth": 1, "conv_depth": 1, **kwargs}
+    return _create_edgenavmamba("edgenavmamba_tiny", pretrained, **args)

@@ -1,0 +1,273 @@
+"""Selective scan (S6), one API with swappable backends.
+
+The recurrence, per channel ``d`` and state ``n`` along the sequence ``t``::
+
+    h_t = exp(delta_t * A) * h_{t-1} + delta_t * B_t * u_t
+    y_t = sum_n C_t[n] * h_t[n] + D * u_t
+
+Two entry points share the backends:
+
+* :func:`selective_scan` scans sequences, ``(batch, groups, dim, length)``.
+* :func:`selective_scan_2d` scans a feature map in the four directions of LiteSS2D (rows, rows
+  reversed, columns, columns reversed) and sums the results back onto the tokens. It takes
+  inputs in token order and reorders them itself, so the chunked backend can fold the
+  reordering into one gather per input.
+
+Backends:
+
+* ``"loop"`` - one Python step per token. The correctness oracle; slow, and it unrolls into
+  tens of thousands of ONNX nodes. Use it in tests only.
+* ``"chunked"`` - exact and vectorized. The sequence is cut into chunks of ``chunk_size``
+  tokens. A short unrolled recurrence gives each chunk's local states from a zero start; a
+  doubling (Hillis-Steele) scan carries the chunk-end states across chunks; each local state is
+  then corrected by the carried state times the decay since its chunk began. Every factor is a
+  decay in (0, 1] and every exponent is <= 0, so nothing overflows in float32 whatever delta is
+  (cumsum-of-log formulations overflow once a chunk's cumulative decay passes ~88). The graph
+  grows with ``log2(length / chunk_size)`` only, so it exports to a static ONNX graph.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Literal
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+ScanBackend = Literal["loop", "chunked"]
+SCAN_BACKENDS: tuple[str, ...] = ("loop", "chunked")
+NUM_DIRECTIONS = 4
+
+
+def softplus(x: Tensor) -> Tensor:
+    """``log(1 + exp(x))`` from elementwise ops: onnxruntime's Softplus kernel is several times slower."""
+    return torch.relu(x) + torch.log1p(torch.exp(-torch.abs(x)))
+
+
+def _check_backend(backend: str) -> None:
+    if backend not in SCAN_BACKENDS:
+        raise ValueError(f"unknown scan backend {backend!r}; choose one of {SCAN_BACKENDS}")
+
+
+# --------------------------------------------------------------------------------------------
+# Sequences
+# --------------------------------------------------------------------------------------------
+def selective_scan(
+    u: Tensor,
+    delta: Tensor,
+    A: Tensor,
+    B: Tensor,
+    C: Tensor,
+    D: Tensor | None = None,
+    *,
+    backend: ScanBackend = "chunked",
+    chunk_size: int = 8,
+) -> Tensor:
+    """Scan ``groups`` independent sequences.
+
+    Args:
+        u: inputs, ``(batch, groups, dim, length)``.
+        delta: positive step sizes (softplus already applied), same shape as ``u``.
+        A: negative state matrix, ``(groups, dim, state)``; ``groups`` may be 1 (shared).
+        B: input matrix per token, ``(batch, groups, state, length)``.
+        C: output matrix per token, ``(batch, groups, state, length)``.
+        D: skip connection, ``(groups, dim)`` or None.
+        backend: ``"loop"`` (reference) or ``"chunked"`` (fast, exportable).
+        chunk_size: tokens per chunk for the chunked backend.
+
+    Returns:
+        ``y`` with the shape of ``u``.
+    """
+    _check_backend(backend)
+    if backend == "loop":
+        y = _scan_loop(u, delta, A, B, C)
+    else:
+        length = u.shape[-1]
+        pad = (-length) % chunk_size
+        # Padding goes after the last token, so (causally) it never reaches a real output.
+        delta, du, B, C = (F.pad(t, (0, pad)) for t in (delta, delta * u, B, C))
+
+        def to_chunks(t: Tensor) -> Tensor:  # (b, g, x, L) -> (chunk, g, num_chunks, b, x)
+            return t.unflatten(3, (-1, chunk_size)).permute(4, 1, 3, 0, 2)
+
+        delta, du, B, C = (to_chunks(t) for t in (delta, du, B, C))
+        A_ = A.unsqueeze(1).unsqueeze(1)  # (g, 1, 1, dim, state)
+        decay = torch.exp(delta.unsqueeze(-1) * A_)
+        drive = du.unsqueeze(-1) * B.unsqueeze(-2)
+        y = _chunked_core(decay, drive, C)
+        y = y.permute(3, 1, 4, 2, 0).flatten(3)[..., :length]
+    if D is not None:
+        y = y + D.unsqueeze(-1) * u
+    return y
+
+
+def _scan_loop(u: Tensor, delta: Tensor, A: Tensor, B: Tensor, C: Tensor) -> Tensor:
+    batch, groups, dim, length = u.shape
+    h = u.new_zeros(batch, groups, dim, A.shape[-1])
+    ys = []
+    for t in range(length):
+        dt = delta[..., t].unsqueeze(-1)
+        h = torch.exp(dt * A) * h + (dt * u[..., t].unsqueeze(-1)) * B[..., t].unsqueeze(-2)
+        ys.append((h * C[..., t].unsqueeze(-2)).sum(-1))
+    return torch.stack(ys, dim=-1)
+
+
+def _chunked_core(decay: Tensor, drive: Tensor, C: Tensor) -> Tensor:
+    """The chunked scan in chunk-major layout (step k of every chunk is one contiguous slab).
+
+    Args:
+        decay: ``exp(delta * A)``, ``(chunk, groups, num_chunks, batch, dim, state)``.
+        drive: ``delta * B * u``, same shape.
+        C: ``(chunk, groups, num_chunks, batch, state)``.
+
+    Returns:
+        ``y`` without the D term, ``(chunk, groups, num_chunks, batch, dim)``.
+    """
+    decays, drives = decay.split(1, dim=0), drive.split(1, dim=0)
+    Cs = C.unsqueeze(-2).split(1, dim=0)
+
+    # 1. Each chunk's end state from a zero start, and its total decay.
+    end, chunk_decay = drives[0], decays[0]
+    for a, b in zip(decays[1:], drives[1:], strict=True):
+        end = a * end + b
+        chunk_decay = chunk_decay * a
+    # 2. The true state entering each chunk.
+    entering = _shift_chunks(_carry_across_chunks(end, chunk_decay), 1, 0.0)
+    # 3. Re-run each chunk from it and read the outputs out.
+    h = entering
+    ys = []
+    for a, b, c in zip(decays, drives, Cs, strict=True):
+        h = a * h + b
+        ys.append(h * c)
+    y = torch.cat(ys, dim=0)
+    return y.squeeze(-1) if y.shape[-1] == 1 else y.sum(-1)
+
+
+def _shift_chunks(x: Tensor, shift: int, fill: float) -> Tensor:
+    """Shift along the chunk axis (2) of ``(1, groups, num_chunks, batch, dim, state)``."""
+    return F.pad(x[:, :, :-shift], (0, 0, 0, 0, 0, 0, shift, 0), value=fill)
+
+
+def _carry_across_chunks(end: Tensor, decay: Tensor) -> Tensor:
+    """Inclusive scan of ``h_j = decay_j * h_{j-1} + end_j`` along the chunk axis, by doubling."""
+    count = end.shape[2]
+    shift = 1
+    while shift < count:
+        end = end + decay * _shift_chunks(end, shift, 0.0)
+        if 2 * shift < count:
+            decay = decay * _shift_chunks(decay, shift, 1.0)
+        shift *= 2
+    return end
+
+
+# --------------------------------------------------------------------------------------------
+# Four-direction 2-D scan (LiteSS2D)
+# --------------------------------------------------------------------------------------------
+def direction_order(height: int, width: int) -> np.ndarray:
+    """Token ids in scan order for each direction, ``(4, height * width)``.
+
+    0: row-major, 1: row-major reversed, 2: column-major, 3: column-major reversed.
+    """
+    ids = np.arange(height * width)
+    columns = ids.reshape(height, width).T.reshape(-1)
+    return np.stack([ids, ids[::-1], columns, columns[::-1]])
+
+
+@functools.lru_cache(maxsize=64)
+def _chunk_indices(height: int, width: int, chunk: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gather indices between token order and the chunk layout ``(chunk, 4, num_chunks)``.
+
+    ``expand[k, g, j]`` is the token at position ``j * chunk + k`` of direction ``g`` (positions
+    past the end point at an extra token, id ``L``); ``merge[g, t]`` is where token ``t`` of
+    direction ``g`` lands in the flattened chunk layout. Built in numpy, so that tracing for
+    export sees constants.
+    """
+    length = height * width
+    num_chunks = -(-length // chunk)
+    order = np.pad(direction_order(height, width), ((0, 0), (0, num_chunks * chunk - length)), constant_values=length)
+    expand = order.reshape(NUM_DIRECTIONS, num_chunks, chunk).transpose(2, 0, 1)
+    position = np.empty((NUM_DIRECTIONS, length), dtype=np.int64)
+    np.put_along_axis(position, order[:, :length], np.arange(length)[None].repeat(NUM_DIRECTIONS, 0), axis=1)
+    j, k = position // chunk, position % chunk
+    merge = k * (NUM_DIRECTIONS * num_chunks) + np.arange(NUM_DIRECTIONS)[:, None] * num_chunks + j
+    return np.ascontiguousarray(expand), merge
+
+
+def selective_scan_2d(
+    u: Tensor,
+    delta: Tensor,
+    A: Tensor,
+    B: Tensor,
+    C: Tensor,
+    D: Tensor,
+    height: int,
+    width: int,
+    *,
+    backend: ScanBackend = "chunked",
+    chunk_size: int = 8,
+) -> Tensor:
+    """Scan a feature map in four directions and merge (sum) the results back onto the tokens.
+
+    Args:
+        u: tokens in row-major order, ``(batch, dim, L)`` with ``L = height * width``.
+        delta: ``(batch, dim, L)`` when one core serves all directions, or ``(batch, 4, dim, L)``
+            with one core per direction (all in token order).
+        A: ``(1 | 4, dim, state)``.
+        B, C: ``(batch, state, L)`` or ``(batch, 4, state, L)``, like ``delta``.
+        D: ``(1 | 4, dim)``.
+
+    Returns:
+        ``(batch, dim, L)``: the sum over directions of each direction's output at that token.
+    """
+    _check_backend(backend)
+    per_direction = delta.ndim == 4
+    # Every direction sees the same u at a token, so the skip terms merge into one.
+    d_term = (D.sum(0) * (NUM_DIRECTIONS // D.shape[0])).unsqueeze(-1) * u
+    if backend == "loop":
+        order = torch.from_numpy(direction_order(height, width).copy()).to(u.device)
+
+        def expand(t: Tensor) -> Tensor:  # -> (b, 4, x, L) in scan order
+            return t[..., order].movedim(-2, 1) if t.ndim == 3 else torch.stack(
+                [t[:, g, :, order[g]] for g in range(NUM_DIRECTIONS)], dim=1
+            )
+
+        y = _scan_loop(expand(u), expand(delta), A, expand(B), expand(C))
+        merged = torch.zeros_like(u)
+        for g in range(NUM_DIRECTIONS):
+            merged[..., order[g]] += y[:, g]
+        return merged + d_term
+
+    expand_np, merge_np = _chunk_indices(height, width, chunk_size)
+    length = height * width
+    padded = length % chunk_size != 0
+    layout = expand_np.shape
+    if per_direction:  # direction g reads its own inputs: offset its ids into the flattened (4, L) axis
+        expand_np = expand_np + np.arange(NUM_DIRECTIONS).reshape(1, -1, 1) * (length + padded)
+    expand_index = torch.from_numpy(expand_np.reshape(-1)).to(u.device)
+    merge_index = torch.from_numpy(merge_np.reshape(-1)).to(u.device)
+
+    # With one core, a token's decay and drive do not depend on the scan direction: compute them
+    # once per token (token-major, so every gather moves whole rows), then reorder.
+    if per_direction:
+        delta, du = delta.permute(1, 3, 0, 2), (delta * u.unsqueeze(1)).permute(1, 3, 0, 2)  # (4, L, b, d)
+        B, C = B.permute(1, 3, 0, 2), C.permute(1, 3, 0, 2)  # (4, L, b, N)
+        A_ = A.unsqueeze(1).unsqueeze(1)  # (4, 1, 1, d, N)
+    else:
+        delta, du = delta.permute(2, 0, 1), (delta * u).permute(2, 0, 1)  # (L, b, d)
+        B, C = B.permute(2, 0, 1), C.permute(2, 0, 1)  # (L, b, N)
+        A_ = A[0]
+    decay = torch.exp(delta.unsqueeze(-1) * A_)
+    drive = du.unsqueeze(-1) * B.unsqueeze(-2)
+
+    token_axis = 1 if per_direction else 0
+
+    def gather(t: Tensor) -> Tensor:  # token-major -> (chunk, 4, num_chunks, b, ...)
+        if padded:  # one extra token for the positions past the end of each sequence
+            t = F.pad(t, (0, 0) * (t.ndim - 1 - token_axis) + (0, 1))
+        return t.flatten(0, token_axis).index_select(0, expand_index).unflatten(0, layout)
+
+    y = _chunked_core(gather(decay), gather(drive), gather(C))
+    y = y.flatten(0, 2).index_select(0, merge_index).unflatten(0, (NUM_DIRECTIONS, length)).sum(0)
+    return y.permute(1, 2, 0) + d_term
