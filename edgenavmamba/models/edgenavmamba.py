@@ -333,9 +333,7 @@ class EdgeNavMamba(nn.Module):
             for i in range(4)
         )
         self.head = DetectionHead(dims, num_classes, head_dim, head_depth)
-        self.feature_info = [
-            dict(num_chs=d, reduction=4 * 2**i, module=f"stages.{i}") for i, d in enumerate(dims)
-        ]
+        self.feature_info = [dict(num_chs=d, reduction=4 * 2**i, module=f"stages.{i}") for i, d in enumerate(dims)]
 
     def set_scan_backend(self, backend: ScanBackend) -> None:
         """Switch every LiteSS2D to another scan backend (weights are unchanged)."""

@@ -229,8 +229,10 @@ def selective_scan_2d(
         order = torch.from_numpy(direction_order(height, width).copy()).to(u.device)
 
         def expand(t: Tensor) -> Tensor:  # -> (b, 4, x, L) in scan order
-            return t[..., order].movedim(-2, 1) if t.ndim == 3 else torch.stack(
-                [t[:, g, :, order[g]] for g in range(NUM_DIRECTIONS)], dim=1
+            return (
+                t[..., order].movedim(-2, 1)
+                if t.ndim == 3
+                else torch.stack([t[:, g, :, order[g]] for g in range(NUM_DIRECTIONS)], dim=1)
             )
 
         y = _scan_loop(expand(u), expand(delta), A, expand(B), expand(C))

@@ -1,0 +1,119 @@
+"""The ``edgenav`` command.
+
+``fit``, ``validate``, ``test`` and ``predict`` are LightningCLI's own subcommands, handed the rest
+of the command line untouched. The project's other commands sit beside them in this small
+dispatcher: each parses its arguments and calls a function that does the work, so everything is
+reachable from Python too. Heavy modules are imported only by the command that needs them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable, Sequence
+
+from edgenavmamba import __version__
+from edgenavmamba.errors import EdgeNavError
+
+LIGHTNING_COMMANDS = {
+    "fit": "train a detector (LightningCLI; --config FILE, see configs/)",
+    "validate": "validate a detector (LightningCLI)",
+    "test": "test a detector (LightningCLI)",
+    "predict": "run a detector over a data module (LightningCLI)",
+}
+
+
+def run_lightning(argv: Sequence[str] | None) -> int:
+    """Hand ``argv`` (starting with the subcommand; None: the process's own) to LightningCLI."""
+    from lightning.pytorch import LightningDataModule, LightningModule
+    from lightning.pytorch.cli import LightningCLI
+
+    LightningCLI(
+        LightningModule,
+        LightningDataModule,
+        subclass_mode_model=True,
+        subclass_mode_data=True,
+        args=None if argv is None else list(argv),
+        save_config_kwargs={"overwrite": True},
+    )
+    return 0
+
+
+# --------------------------------------------------------------------------------------------
+# info
+# --------------------------------------------------------------------------------------------
+def _add_info_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("name", nargs="?", help="registered model name (default: every variant)")
+    parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    parser.add_argument("--img-size", type=int, default=224, help="square input side in pixels (default 224)")
+    parser.add_argument("--d-state", type=int, default=None, help="override the SSM state size")
+
+
+def _run_info(args: argparse.Namespace) -> int:
+    from edgenavmamba.models import create_detector, list_detectors
+    from edgenavmamba.models.profile import profile_model
+
+    names = [args.name] if args.name else list_detectors()
+    overrides = {} if args.d_state is None else {"d_state": args.d_state}
+    profiles = [
+        profile_model(create_detector(name, **overrides), name, (args.img_size, args.img_size)) for name in names
+    ]
+    if args.json:
+        rows = [p.to_dict() for p in profiles]
+        print(json.dumps(rows[0] if args.name else rows, indent=2))
+        return 0
+    print(f"{'model':32s} {'params':>10s} {'size MB':>8s} {'GMACs':>7s} {'GMACs+scan':>11s}")
+    for p in profiles:
+        gmacs, gmacs_scan = p.macs_no_scan / 1e9, p.macs_with_scan / 1e9
+        print(f"{p.name:32s} {p.params:>10,d} {p.size_mb:>8.2f} {gmacs:>7.3f} {gmacs_scan:>11.3f}")
+    print(f"at {args.img_size}x{args.img_size}; GMACs without the scan (the paper's convention), then with it")
+    return 0
+
+
+# --------------------------------------------------------------------------------------------
+# dispatcher
+# --------------------------------------------------------------------------------------------
+Command = tuple[str, Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]
+
+COMMANDS: dict[str, Command] = {
+    "info": ("print params, size and MACs of a registered model", _add_info_args, _run_info),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="edgenav",
+        description="EdgeNavMamba: Mamba object detection and box-state navigation for edge robots.",
+    )
+    parser.add_argument("--version", action="version", version=f"edgenav {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, help_text in LIGHTNING_COMMANDS.items():
+        sub.add_parser(name, help=help_text, add_help=False)
+    for name, (help_text, add_args, _run) in COMMANDS.items():
+        add_args(sub.add_parser(name, help=help_text, description=help_text))
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from_process = argv is None
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        if argv and argv[0] in LIGHTNING_COMMANDS:
+            return run_lightning(None if from_process else argv)
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if args.command is None:
+            parser.print_help()
+            return 0
+        return COMMANDS[args.command][2](args)
+    except EdgeNavError as error:
+        print(f"edgenav: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("edgenav: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
