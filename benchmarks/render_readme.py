@@ -1,0 +1,155 @@
+"""Regenerate the README's tables from benchmarks/results/*.json.
+
+    python benchmarks/render_readme.py          # rewrite the tables in README.md
+    python benchmarks/render_readme.py --check  # exit 1 if README.md is out of date
+
+Each table sits between ``<!-- BEGIN name -->`` and ``<!-- END name -->`` markers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "benchmarks" / "results"
+README = ROOT / "README.md"
+
+
+def _load(name: str) -> dict | None:
+    path = RESULTS / f"{name}.json"
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def _provenance(record: dict) -> str:
+    machine = record["machine"]
+    return (
+        f"\n_From `{record['command']}` at commit `{record['commit'][:12]}` on {record['date'][:10]}, "
+        f"{machine['cpu']} ({machine['cores']} cores)._\n"
+    )
+
+
+def _table(header: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    return "\n".join(lines) + "\n"
+
+
+def models_table() -> str | None:
+    record = _load("models")
+    if record is None:
+        return None
+    rows = []
+    for r in record["rows"]:
+        if not (r["default"] or r["name"] in ("edgenavmamba_student", "edgenavmamba_teacher")):
+            continue
+        paper = f"{r['paper_params'] / 1e3:,.0f}k / {r['paper_macs'] / 1e9:.2f} G" if "paper_params" in r else ""
+        rows.append(
+            [
+                f"`{r['name']}`" + (" (default)" if r["default"] else ""),
+                str(r["d_state"]),
+                f"{r['params']:,}",
+                f"{r['size_mb']:.2f}",
+                f"{r['macs_no_scan'] / 1e9:.3f}",
+                f"{r['macs_with_scan'] / 1e9:.3f}",
+                paper,
+            ]
+        )
+    header = ["model", "d_state", "params", "fp32 MB", "GMACs (no scan)", "GMACs (with scan)", "paper"]
+    return _table(header, rows) + _provenance(record)
+
+
+def latency_table() -> str | None:
+    record = _load("latency")
+    if record is None:
+        return None
+    base = next(r for r in record["rows"] if r["model"] == "edgenavmamba_student" and r["default"])
+    rows = [
+        [
+            f"`{r['model']}`",
+            str(r["d_state"]),
+            str(r["onnx_nodes"]),
+            f"{r['onnx_max_abs_diff']:.1e}",
+            f"{r['onnxruntime']['p50_ms']:.1f} / {r['onnxruntime']['p90_ms']:.1f}",
+            f"{r['onnxruntime']['p50_ms'] / base['onnxruntime']['p50_ms']:.2f}",
+            f"{r['torch_eager']['p50_ms']:.1f} / {r['torch_eager']['p90_ms']:.1f}",
+        ]
+        for r in record["rows"]
+    ]
+    header = [
+        "model",
+        "d_state",
+        "ONNX nodes",
+        "ONNX vs torch max abs diff",
+        "onnxruntime p50 / p90 ms",
+        "vs default student",
+        "torch eager p50 / p90 ms",
+    ]
+    return _table(header, rows) + _provenance(record)
+
+
+def scan_table() -> str | None:
+    record = _load("scan")
+    if record is None:
+        return None
+    rows = [
+        [
+            str(r["d_state"]),
+            f"{r['chunked_forward_ms']['p50_ms']:.1f}",
+            f"{r['loop_forward_ms']['p50_ms']:.1f}",
+            f"{r['forward_speedup']:.1f}x",
+            f"{r['forward_backward_speedup']:.1f}x",
+            f"{r['onnx_ms']['p50_ms']:.1f}",
+            str(r["onnx_nodes"]),
+            f"{r['fp32_max_rel_err_vs_fp64_loop']:.1e}",
+        ]
+        for r in record["rows"]
+    ]
+    header = [
+        "d_state",
+        "chunked fwd ms",
+        "loop fwd ms",
+        "fwd speed-up",
+        "fwd+bwd speed-up",
+        "onnxruntime ms",
+        "ONNX nodes",
+        "fp32 error vs fp64 loop",
+    ]
+    return _table(header, rows) + _provenance(record)
+
+
+TABLES: dict[str, Callable[[], str | None]] = {"models": models_table, "latency": latency_table, "scan": scan_table}
+
+
+def render(text: str) -> str:
+    for name, make in TABLES.items():
+        body = make()
+        if body is None:
+            continue
+        pattern = re.compile(rf"(<!-- BEGIN {name} -->\n).*?(<!-- END {name} -->)", re.S)
+        text = pattern.sub(lambda m, body=body: m.group(1) + body + m.group(2), text)
+    return text
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--check", action="store_true", help="exit 1 if README.md is not up to date")
+    args = parser.parse_args()
+    current = README.read_text()
+    updated = render(current)
+    if args.check:
+        if updated != current:
+            print("README.md tables are out of date: run python benchmarks/render_readme.py", file=sys.stderr)
+            return 1
+        return 0
+    README.write_text(updated)
+    print(f"updated {README}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

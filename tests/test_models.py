@@ -1,0 +1,123 @@
+"""The detector zoo: registry, shapes, parameter budgets and the ablation variants."""
+
+import pytest
+import timm
+import torch
+
+import edgenavmamba  # noqa: F401  (registers the variants with timm)
+from edgenavmamba.errors import InputShapeError, UnknownModelError
+from edgenavmamba.models import EdgeNavMamba, LiteSS2D, S6Core, create_detector, list_detectors
+from edgenavmamba.models.profile import count_params, profile_model
+
+VARIANTS = [
+    "edgenavmamba_teacher",
+    "edgenavmamba_student",
+    "edgenavmamba_student_nossm",
+    "edgenavmamba_student_unshared",
+    "edgenavmamba_tiny",
+]
+
+
+def test_every_variant_is_registered_with_timm() -> None:
+    assert set(VARIANTS) <= set(list_detectors())
+    model = timm.create_model("edgenavmamba_tiny")
+    assert isinstance(model, EdgeNavMamba)
+
+
+@pytest.mark.parametrize("name", VARIANTS)
+def test_output_and_feature_shapes(name: str) -> None:
+    model = create_detector(name).eval()
+    images = torch.randn(2, 3, 64, 96)
+    with torch.no_grad():
+        features = model.forward_features(images)
+        predictions = model.forward_head(features, (64, 96))
+    assert [f.shape[1] for f in features] == list(model.dims)
+    assert [tuple(f.shape[-2:]) for f in features] == [(64 // s, 96 // s) for s in (4, 8, 16, 32)]
+    # stride-8 grid, 4 box coordinates + objectness + 3 class logits per cell
+    assert predictions.shape == (2, (64 // 8) * (96 // 8), 4 + 1 + 3)
+    torch.testing.assert_close(model(images), predictions)
+
+
+def test_boxes_are_ordered_corners_around_their_cell() -> None:
+    model = create_detector("edgenavmamba_tiny").eval()
+    with torch.no_grad():
+        boxes = model(torch.randn(1, 3, 64, 64))[0, :, :4]
+    assert (boxes[:, 2] > boxes[:, 0]).all() and (boxes[:, 3] > boxes[:, 1]).all()
+
+
+@pytest.mark.parametrize(
+    ("name", "low", "high"), [("edgenavmamba_student", 600e3, 660e3), ("edgenavmamba_teacher", 2.2e6, 2.6e6)]
+)
+def test_parameter_budget_matches_paper(name: str, low: float, high: float) -> None:
+    assert low <= count_params(create_detector(name)) <= high
+
+
+@pytest.mark.parametrize(("name", "paper_macs"), [("edgenavmamba_student", 0.15e9), ("edgenavmamba_teacher", 0.47e9)])
+def test_macs_without_scan_within_20_percent_of_paper(name: str, paper_macs: float) -> None:
+    profile = profile_model(create_detector(name), name, (224, 224))
+    assert 0.8 * paper_macs <= profile.macs_no_scan <= 1.2 * paper_macs
+    assert profile.macs_with_scan > profile.macs_no_scan
+
+
+def test_unshared_has_three_extra_s6_weight_sets_per_liteSS2D() -> None:
+    shared = create_detector("edgenavmamba_student")
+    unshared = create_detector("edgenavmamba_student_unshared")
+    pairs = list(
+        zip(
+            (m for m in shared.modules() if isinstance(m, LiteSS2D)),
+            (m for m in unshared.modules() if isinstance(m, LiteSS2D)),
+            strict=True,
+        )
+    )
+    assert pairs
+    for a, b in pairs:
+        assert len(a.cores) == 1 and len(b.cores) == 4
+        core_params = count_params(a.cores[0])
+        assert all(count_params(core) == core_params for core in b.cores)
+        assert count_params(b) - count_params(a) == 3 * core_params
+    assert count_params(unshared) - count_params(shared) == sum(3 * count_params(a.cores[0]) for a, _ in pairs)
+    images = torch.randn(1, 3, 64, 64)
+    with torch.no_grad():
+        assert unshared.eval()(images).shape == shared.eval()(images).shape
+
+
+def test_nossm_has_no_ssm_parameters() -> None:
+    model = create_detector("edgenavmamba_student_nossm")
+    assert not any(isinstance(m, (LiteSS2D, S6Core)) for m in model.modules())
+    assert not any("ssm" in n or "A_log" in n or "cores" in n for n, _ in model.named_parameters())
+
+
+def test_d_state_is_a_constructor_knob() -> None:
+    model = create_detector("edgenavmamba_tiny", d_state=4)
+    cores = [m for m in model.modules() if isinstance(m, S6Core)]
+    assert cores and all(core.A_log.shape[-1] == 4 for core in cores)
+
+
+def test_scan_backends_agree_inside_the_model() -> None:
+    torch.manual_seed(0)
+    model = create_detector("edgenavmamba_tiny", d_state=2).eval()
+    images = torch.randn(1, 3, 32, 64)
+    with torch.no_grad():
+        fast = model(images)
+        model.set_scan_backend("loop")
+        reference = model(images)
+    torch.testing.assert_close(fast, reference, rtol=1e-5, atol=1e-5)
+
+
+def test_training_step_gives_finite_gradients() -> None:
+    model = create_detector("edgenavmamba_tiny").train()
+    model(torch.randn(2, 3, 64, 64)).square().mean().backward()
+    grads = [p.grad for p in model.parameters() if p.requires_grad]
+    assert all(g is not None and torch.isfinite(g).all() for g in grads)
+
+
+@pytest.mark.parametrize("shape", [(1, 1, 224, 224), (1, 3, 100, 224), (3, 224, 224)])
+def test_wrong_input_shape_names_the_expected_shape(shape: tuple[int, ...]) -> None:
+    model = create_detector("edgenavmamba_tiny")
+    with pytest.raises(InputShapeError, match=r"expected images of shape \(batch, 3, H, W\).*multiples of 32"):
+        model(torch.randn(shape))
+
+
+def test_unknown_model_lists_the_registered_names() -> None:
+    with pytest.raises(UnknownModelError, match=r"registered models: .*edgenavmamba_student"):
+        create_detector("edgenavmamba_huge")
