@@ -72,12 +72,84 @@ def _run_info(args: argparse.Namespace) -> int:
 
 
 # --------------------------------------------------------------------------------------------
+# dataset
+# --------------------------------------------------------------------------------------------
+def _add_dataset_args(parser: argparse.ArgumentParser) -> None:
+    from edgenavmamba.data.generate import GenerateConfig
+
+    defaults = GenerateConfig()
+    sub = parser.add_subparsers(dest="dataset_command", metavar="ACTION", required=True)
+    gen = sub.add_parser("generate", help="render the MiniWorld Shapes set in YOLO format")
+    gen.add_argument("--out", required=True, help="output folder (written via OUT.partial)")
+    gen.add_argument("--num-images", type=int, default=defaults.num_images)
+    gen.add_argument("--image-size", type=int, default=defaults.image_size)
+    gen.add_argument("--seed", type=int, default=defaults.seed)
+    gen.add_argument("--workers", type=int, default=1, help="render processes, one env each")
+    gen.add_argument("--val-fraction", type=float, default=defaults.val_fraction)
+    gen.add_argument("--no-domain-rand", action="store_true", help="fixed lighting, textures and camera")
+    gen.add_argument(
+        "--min-visible-pixels",
+        type=int,
+        default=defaults.min_visible_pixels,
+        help="objects with fewer visible pixels get no label",
+    )
+    gen.add_argument(
+        "--min-visible-side", type=int, default=defaults.min_visible_side, help="or a visible side shorter than this"
+    )
+    gen.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
+    preview = sub.add_parser("preview", help="draw boxes and class names on a grid of images")
+    preview.add_argument("root", help="YOLO dataset folder or data.yaml")
+    preview.add_argument("--out", required=True, help="PNG to write")
+    preview.add_argument("--split", default="train")
+    preview.add_argument("--num", type=int, default=16, help="images in the grid")
+    preview.add_argument("--min-boxes", type=int, default=0, help="only images with at least this many boxes")
+    preview.add_argument("--scale", type=int, default=1, help="upscale each tile")
+    preview.add_argument("--seed", type=int, default=0)
+    check = sub.add_parser("check", help="count images and objects, list every problem (exit 1 if any)")
+    check.add_argument("root", help="YOLO dataset folder or data.yaml")
+    check.add_argument("--json", action="store_true")
+
+
+def _run_dataset(args: argparse.Namespace) -> int:
+    if args.dataset_command == "generate":
+        from edgenavmamba.data.generate import GenerateConfig, generate_dataset
+
+        config = GenerateConfig(
+            num_images=args.num_images,
+            image_size=args.image_size,
+            seed=args.seed,
+            val_fraction=args.val_fraction,
+            domain_rand=not args.no_domain_rand,
+            min_visible_pixels=args.min_visible_pixels,
+            min_visible_side=args.min_visible_side,
+        )
+        summary = generate_dataset(args.out, config, workers=args.workers, overwrite=args.overwrite)
+        print(
+            f"wrote {summary['images']['train']} train + {summary['images']['val']} val images to {args.out} "
+            f"in {summary['wall_time_s']:.1f} s ({summary['images_per_s']:.1f} images/s)"
+        )
+        return 0
+    if args.dataset_command == "preview":
+        from edgenavmamba.data.preview import preview_grid
+
+        path = preview_grid(args.root, args.out, args.split, args.num, args.min_boxes, args.seed, args.scale)
+        print(f"wrote {path}")
+        return 0
+    from edgenavmamba.data.yolo import check_dataset, format_report, open_dataset
+
+    report = check_dataset(open_dataset(args.root))
+    print(json.dumps(report.to_dict(), indent=2) if args.json else format_report(report))
+    return 1 if report.problems else 0
+
+
+# --------------------------------------------------------------------------------------------
 # dispatcher
 # --------------------------------------------------------------------------------------------
 Command = tuple[str, Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]
 
 COMMANDS: dict[str, Command] = {
     "info": ("print params, size and MACs of a registered model", _add_info_args, _run_info),
+    "dataset": ("generate, preview and check YOLO-format detection data", _add_dataset_args, _run_dataset),
 }
 
 

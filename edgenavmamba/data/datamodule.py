@@ -1,0 +1,203 @@
+"""A LightningDataModule over any YOLO-format folder: the generated set or a user's own photos.
+
+Images are resized to ``image_size`` (default 224) and normalised with ImageNet's mean and std
+(:data:`IMAGENET_MEAN`, :data:`IMAGENET_STD`); exports carry the same values in their model card.
+Training augmentations never change an object's class: horizontal flips, scale / translate and
+modest brightness / contrast, but no hue shift (red must stay red). A box cut by the image edge
+after a translate keeps its visible part, as the labels do.
+
+Before training, every file is checked (:func:`edgenavmamba.data.yolo.check_dataset`). Problems stop
+the run with a message naming the first ones, unless ``skip_invalid=True``: then bad files are
+left out and their number is reported.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import lightning.pytorch as pl
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset
+
+from edgenavmamba.data.yolo import DatasetError, Sample, check_dataset, open_dataset, parse_labels, read_image
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+log = logging.getLogger(__name__)
+
+
+def yolo_to_xyxy(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``class cx cy w h`` rows -> normalised ``x1 y1 x2 y2`` boxes and int class ids."""
+    cx, cy, w, h = rows[:, 1], rows[:, 2], rows[:, 3], rows[:, 4]
+    boxes = np.stack([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2], axis=1).astype(np.float32)
+    return boxes.reshape(-1, 4), rows[:, 0].astype(np.int64)
+
+
+class Augment:
+    """Class-preserving augmentations on an RGB uint8 image and normalised xyxy boxes."""
+
+    def __init__(
+        self,
+        flip: float = 0.5,
+        scale: tuple[float, float] = (0.75, 1.25),
+        translate: float = 0.1,
+        brightness: float = 0.2,
+        contrast: float = 0.2,
+        min_side_px: float = 2.0,
+    ) -> None:
+        self.flip, self.scale, self.translate = flip, scale, translate
+        self.brightness, self.contrast, self.min_side_px = brightness, contrast, min_side_px
+
+    def __call__(self, image: np.ndarray, boxes: np.ndarray, labels: np.ndarray, rng: np.random.Generator):
+        import cv2
+
+        height, width = image.shape[:2]
+        if rng.uniform() < self.flip:
+            image = image[:, ::-1]
+            boxes = np.stack([1 - boxes[:, 2], boxes[:, 1], 1 - boxes[:, 0], boxes[:, 3]], axis=1)
+        s = rng.uniform(*self.scale)
+        tx, ty = rng.uniform(-self.translate, self.translate, size=2)
+        # Scale about the centre, then shift; the uncovered border is mid-grey.
+        matrix = np.array([[s, 0, (1 - s) * width / 2 + tx * width], [0, s, (1 - s) * height / 2 + ty * height]])
+        image = cv2.warpAffine(np.ascontiguousarray(image), matrix, (width, height), borderValue=(114, 114, 114))
+        boxes = boxes * s + np.array([(1 - s) / 2 + tx, (1 - s) / 2 + ty] * 2, dtype=np.float32)
+        boxes = boxes.clip(0.0, 1.0)
+        keep = ((boxes[:, 2] - boxes[:, 0]) * width >= self.min_side_px) & (
+            (boxes[:, 3] - boxes[:, 1]) * height >= self.min_side_px
+        )
+        alpha = 1 + rng.uniform(-self.contrast, self.contrast)
+        beta = 255 * rng.uniform(-self.brightness, self.brightness)
+        image = np.clip(image.astype(np.float32) * alpha + beta + (1 - alpha) * 127.5, 0, 255).astype(np.uint8)
+        return image, boxes[keep].astype(np.float32), labels[keep]
+
+
+class YoloDetectionDataset(Dataset):
+    """Images as normalised ``(3, S, S)`` tensors; targets ``{"boxes": (n, 4) xyxy in [0, 1], "labels": (n,)}``."""
+
+    def __init__(
+        self,
+        samples: list[Sample],
+        num_classes: int,
+        image_size: int = 224,
+        augment: Augment | None = None,
+        mean: tuple[float, float, float] = IMAGENET_MEAN,
+        std: tuple[float, float, float] = IMAGENET_STD,
+    ) -> None:
+        self.samples, self.num_classes, self.image_size = samples, num_classes, image_size
+        self.augment = augment
+        self.mean = np.asarray(mean, np.float32) * 255
+        self.std = np.asarray(std, np.float32) * 255
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def __getitem__(self, index: int) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        import cv2
+
+        sample = self.samples[index]
+        image = read_image(sample.image)
+        if image is None:
+            raise DatasetError(f"{sample.image}: corrupt or unreadable image (run: edgenav dataset check)")
+        rows = np.zeros((0, 5), np.float32)
+        if sample.label is not None:
+            rows, problems = parse_labels(sample.label, self.num_classes)
+            if problems:
+                raise DatasetError(f"{problems[0]} (run: edgenav dataset check)")
+        boxes, labels = yolo_to_xyxy(rows)
+        image = cv2.resize(image, (self.image_size, self.image_size), interpolation=cv2.INTER_AREA)
+        if self.augment is not None:
+            # torch's RNG is seeded per loader worker from the loader's generator: runs repeat.
+            rng = np.random.default_rng([index, int(torch.randint(2**31, (1,)).item())])
+            image, boxes, labels = self.augment(image, boxes, labels, rng)
+        tensor = torch.from_numpy(((image.astype(np.float32) - self.mean) / self.std).transpose(2, 0, 1).copy())
+        return tensor, {"boxes": torch.from_numpy(boxes).reshape(-1, 4), "labels": torch.from_numpy(labels)}
+
+
+def collate_detections(batch: list) -> tuple[torch.Tensor, list[dict[str, torch.Tensor]]]:
+    """Stack images; keep the per-image targets (their box counts differ) as a list."""
+    images, targets = zip(*batch, strict=True)
+    return torch.stack(images), list(targets)
+
+
+class YoloDataModule(pl.LightningDataModule):
+    """Train / val loaders over a YOLO folder.
+
+    Args:
+        data: the dataset folder or its ``data.yaml``.
+        image_size: square side the images are resized to.
+        batch_size: images per batch.
+        num_workers: loader processes.
+        augment: class-preserving training augmentations.
+        skip_invalid: leave out files with problems (and report how many) instead of stopping.
+        seed: seeds the augmentations.
+    """
+
+    def __init__(
+        self,
+        data: str | Path,
+        image_size: int = 224,
+        batch_size: int = 32,
+        num_workers: int = 2,
+        augment: bool = True,
+        skip_invalid: bool = False,
+        seed: int = 0,
+    ) -> None:
+        super().__init__()
+        self.save_hyperparameters()
+        self.data, self.image_size, self.batch_size = Path(data), image_size, batch_size
+        self.num_workers, self.augment, self.skip_invalid, self.seed = num_workers, augment, skip_invalid, seed
+        self.names: list[str] = []
+        self.skipped = 0
+        self.train_set: YoloDetectionDataset | None = None
+        self.val_set: YoloDetectionDataset | None = None
+
+    def setup(self, stage: str | None = None) -> None:
+        if self.train_set is not None:
+            return
+        dataset = open_dataset(self.data)
+        report = check_dataset(dataset)
+        bad = {p.path for p in report.problems}
+        if report.problems and not self.skip_invalid:
+            first = "; ".join(str(p) for p in report.problems[:3])
+            more = f" (and {len(report.problems) - 3} more)" if len(report.problems) > 3 else ""
+            raise DatasetError(
+                f"{self.data}: {len(report.problems)} problem(s): {first}{more}. "
+                "Fix them (edgenav dataset check lists all) or set data.init_args.skip_invalid: true"
+            )
+        splits = {}
+        for split, samples in dataset.splits.items():
+            kept = [s for s in samples if s.image not in bad and s.label not in bad]
+            self.skipped += len(samples) - len(kept)
+            splits[split] = kept
+        if self.skipped:
+            log.warning("skipped %d image(s) with problems in %s (skip_invalid=True)", self.skipped, self.data)
+        for split, samples in splits.items():
+            if not samples:
+                raise DatasetError(f"{self.data}: the {split} split has no usable images")
+        self.names = dataset.names
+        common = dict(num_classes=len(self.names), image_size=self.image_size)
+        self.train_set = YoloDetectionDataset(splits["train"], augment=Augment() if self.augment else None, **common)
+        self.val_set = YoloDetectionDataset(splits["val"], **common)
+
+    def _loader(self, dataset: Dataset, shuffle: bool) -> DataLoader:
+        generator = torch.Generator().manual_seed(self.seed)
+        return DataLoader(
+            dataset,
+            batch_size=self.batch_size,
+            shuffle=shuffle,
+            num_workers=self.num_workers,
+            collate_fn=collate_detections,
+            generator=generator,
+            persistent_workers=self.num_workers > 0,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        return self._loader(self.train_set, shuffle=True)
+
+    def val_dataloader(self) -> DataLoader:
+        return self._loader(self.val_set, shuffle=False)
+
+    def test_dataloader(self) -> DataLoader:
+        return self._loader(self.val_set, shuffle=False)
