@@ -122,7 +122,32 @@ def scan_table() -> str | None:
     return _table(header, rows) + _provenance(record)
 
 
-TABLES: dict[str, Callable[[], str | None]] = {"models": models_table, "latency": latency_table, "scan": scan_table}
+def dataset_table() -> str | None:
+    record = _load("dataset")
+    if record is None:
+        return None
+    rows = [
+        [str(r["workers"]), str(r["images"]), f"{r['wall_s']:.1f}", f"{r['images_per_s']:.1f}"]
+        for r in record["throughput"]
+    ]
+    text = _table(["workers", "images", "wall s", "images/s"], rows)
+    full = record.get("full_set")
+    if full:
+        images, objects = full["images"], full["objects"]
+        counts = ", ".join(f"{n} {objects['train'][n] + objects['val'][n]}" for n in objects["train"])
+        text += (
+            f"\nThe full set: `{full['command']}` took {full['wall_s']:.0f} s for "
+            f"{images['train']} train + {images['val']} val images ({counts} objects).\n"
+        )
+    return text + _provenance(record)
+
+
+TABLES: dict[str, Callable[[], str | None]] = {
+    "models": models_table,
+    "latency": latency_table,
+    "scan": scan_table,
+    "dataset": dataset_table,
+}
 
 
 def render(text: str) -> str:

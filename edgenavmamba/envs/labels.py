@@ -201,15 +201,9 @@ def visible_boxes_by_projection(
         if visible.sum() < min_points:
             continue
         u, v = u[visible], v[visible]
-        found.append(
-            VisibleBox(
-                index,
-                box.class_id,
-                int(np.floor(u.min())),
-                int(np.floor(v.min())),
-                int(np.floor(u.max())) + 1,
-                int(np.floor(v.max())) + 1,
-                int(visible.sum()),
-            )
-        )
+        # Pixel-centre rule, as the rasteriser: pixel k is covered if k + 0.5 lies inside.
+        x1, y1 = int(np.ceil(u.min() - 0.5)), int(np.ceil(v.min() - 0.5))
+        x2, y2 = int(np.floor(u.max() + 0.5)), int(np.floor(v.max() + 0.5))
+        if x2 > x1 and y2 > y1:
+            found.append(VisibleBox(index, box.class_id, x1, y1, x2, y2, int(visible.sum())))
     return found

@@ -134,6 +134,8 @@ class BoxRoomEnv(MiniWorldEnv):
         self._place_agent(spec)
 
     def _place_agent(self, spec: SceneSpec) -> None:
+        if len(self.wall_segs) == 0:
+            self._gen_static_data()  # collision data, which place_entity would build on first use
         if spec.agent_pos is not None:
             pos = np.array([spec.agent_pos[0], 0.0, spec.agent_pos[1]])
             if not self.intersect(self.agent, pos, self.agent.radius):
