@@ -27,8 +27,9 @@ def _load(name: str) -> dict | None:
 
 def _provenance(record: dict) -> str:
     machine = record["machine"]
+    commit = record["commit"][:12] + ("-dirty" if record["commit"].endswith("-dirty") else "")
     return (
-        f"\n_From `{record['command']}` at commit `{record['commit'][:12]}` on {record['date'][:10]}, "
+        f"\n_From `{record['command']}` at commit `{commit}` on {record['date'][:10]}, "
         f"{machine['cpu']} ({machine['cores']} cores)._\n"
     )
 
