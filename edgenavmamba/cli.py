@@ -12,6 +12,7 @@ import argparse
 import json
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 from edgenavmamba import __version__
 from edgenavmamba.errors import EdgeNavError
@@ -24,17 +25,57 @@ LIGHTNING_COMMANDS = {
 }
 
 
-def run_lightning(argv: Sequence[str] | None) -> int:
-    """Hand ``argv`` (starting with the subcommand; None: the process's own) to LightningCLI."""
-    from lightning.pytorch import LightningDataModule, LightningModule
+CONFIG_DIR = Path(__file__).parent / "configs"
+
+
+def shipped_configs() -> list[str]:
+    return sorted(str(p.relative_to(CONFIG_DIR)) for p in CONFIG_DIR.rglob("*.yaml"))
+
+
+def resolve_config(value: str) -> str:
+    """A ``--config`` value: an existing path as is, else a config shipped with the package.
+
+    ``student.yaml``, ``configs/student.yaml`` and ``ablations/student_no_kd.yaml`` all name shipped
+    configs, from any directory (as Ultralytics resolves ``yolo11n.yaml``).
+    """
+    if Path(value).exists():
+        return value
+    name = value.removeprefix("configs/")
+    for candidate in (CONFIG_DIR / name, CONFIG_DIR / f"{name}.yaml"):
+        if candidate.is_file():
+            return str(candidate)
+    raise EdgeNavError(f"config {value!r} not found; pass a YAML path or one of: {', '.join(shipped_configs())}")
+
+
+def resolve_config_args(argv: Sequence[str]) -> list[str]:
+    resolved, args = [], list(argv)
+    for i, arg in enumerate(args):
+        if i > 0 and args[i - 1] in ("--config", "-c"):
+            arg = resolve_config(arg)
+        elif arg.startswith("--config="):
+            arg = "--config=" + resolve_config(arg.split("=", 1)[1])
+        resolved.append(arg)
+    return resolved
+
+
+def run_lightning(argv: Sequence[str]) -> int:
+    """Hand ``argv`` (starting with the subcommand) to LightningCLI."""
+    import warnings
+
     from lightning.pytorch.cli import LightningCLI
 
+    from edgenavmamba.data.datamodule import YoloDataModule
+
+    # We pass the process's own arguments, config names resolved; Lightning warns about exactly that.
+    warnings.filterwarnings("ignore", message="LightningCLI's args parameter")
+    from edgenavmamba.training.module import DetectorModule
+
     LightningCLI(
-        LightningModule,
-        LightningDataModule,
+        DetectorModule,
+        YoloDataModule,
         subclass_mode_model=True,
         subclass_mode_data=True,
-        args=None if argv is None else list(argv),
+        args=resolve_config_args(argv),
         save_config_kwargs={"overwrite": True},
     )
     return 0
@@ -153,6 +194,16 @@ COMMANDS: dict[str, Command] = {
 }
 
 
+def _user_error_in_chain(error: BaseException) -> EdgeNavError | None:
+    seen = set()
+    while error is not None and id(error) not in seen:
+        if isinstance(error, EdgeNavError):
+            return error
+        seen.add(id(error))
+        error = error.__cause__ or error.__context__
+    return None
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="edgenav",
@@ -168,11 +219,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from_process = argv is None
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         if argv and argv[0] in LIGHTNING_COMMANDS:
-            return run_lightning(None if from_process else argv)
+            return run_lightning(argv)
         parser = build_parser()
         args = parser.parse_args(argv)
         if args.command is None:
@@ -181,6 +231,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return COMMANDS[args.command][2](args)
     except EdgeNavError as error:
         print(f"edgenav: error: {error}", file=sys.stderr)
+        return 2
+    except Exception as error:
+        # LightningCLI / jsonargparse wrap errors raised while building the model or data.
+        user_error = _user_error_in_chain(error)
+        if user_error is None:
+            raise
+        print(f"edgenav: error: {user_error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("edgenav: interrupted", file=sys.stderr)

@@ -1,0 +1,17 @@
+# Ablation overlay: the student trained from ground truth only (no teacher).
+#   edgenav fit --config configs/student.yaml --config configs/ablations/student_no_kd.yaml
+trainer:
+  logger:
+    - class_path: lightning.pytorch.loggers.CSVLogger
+      init_args: {save_dir: runs, name: student_no_kd}
+  callbacks:
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args: {dirpath: runs/student_no_kd/checkpoints, filename: best, monitor: val/map50_95, mode: max, save_last: true}
+    - class_path: edgenavmamba.training.callbacks.ExportCallback
+      init_args: {dirpath: runs/student_no_kd/export}
+model:
+  class_path: edgenavmamba.training.DetectorModule
+  init_args:
+    model: edgenavmamba_student
+    class_names: [red, blue, black]
+    lr: 1.0e-4

@@ -1,0 +1,14 @@
+# Ablation overlay: the KD student as edgenavmamba_student_nossm.
+#   edgenav fit --config configs/student.yaml --config configs/ablations/student_nossm.yaml
+trainer:
+  logger:
+    - class_path: lightning.pytorch.loggers.CSVLogger
+      init_args: {save_dir: runs, name: student_nossm}
+  callbacks:
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args: {dirpath: runs/student_nossm/checkpoints, filename: best, monitor: val/map50_95, mode: max, save_last: true}
+    - class_path: edgenavmamba.training.callbacks.ExportCallback
+      init_args: {dirpath: runs/student_nossm/export}
+model:
+  init_args:
+    model: edgenavmamba_student_nossm

@@ -1,0 +1,32 @@
+# The teacher (paper Algorithm 1, step 1): detection loss only.
+#   edgenav fit --config configs/teacher.yaml
+seed_everything: 0
+trainer:
+  max_epochs: 30
+  accelerator: auto
+  devices: 1
+  log_every_n_steps: 10
+  logger:
+    - class_path: lightning.pytorch.loggers.CSVLogger
+      init_args: {save_dir: runs, name: teacher}
+    - class_path: lightning.pytorch.loggers.TensorBoardLogger
+      init_args: {save_dir: runs, name: teacher}
+  callbacks:
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args: {dirpath: runs/teacher/checkpoints, filename: best, monitor: val/map50_95, mode: max, save_last: true}
+    - class_path: lightning.pytorch.callbacks.LearningRateMonitor
+    - class_path: edgenavmamba.training.callbacks.ExportCallback
+      init_args: {dirpath: runs/teacher/export, formats: [onnx]}
+model:
+  class_path: edgenavmamba.training.DetectorModule
+  init_args:
+    model: edgenavmamba_teacher
+    class_names: [red, blue, black]
+    lr: 1.0e-4
+data:
+  class_path: edgenavmamba.data.datamodule.YoloDataModule
+  init_args:
+    data: data/shapes
+    image_size: 224
+    batch_size: 32
+    num_workers: 2

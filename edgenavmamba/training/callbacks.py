@@ -1,0 +1,94 @@
+"""Export callbacks: the best checkpoint to ONNX (parity-checked) and to ``torch.export``, each with
+a model card JSON beside it."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import lightning.pytorch as pl
+import torch
+
+from edgenavmamba.data.datamodule import IMAGENET_MEAN, IMAGENET_STD
+from edgenavmamba.export import export_onnx
+from edgenavmamba.measure import git_commit
+from edgenavmamba.models.profile import profile_model
+
+
+def model_card(module, image_size: int, val_metrics: dict, config_path: str | None) -> dict:
+    """Everything a deployment needs to know about an exported detector."""
+    name = module.hparams.model
+    profile = profile_model(module.model, name, (image_size, image_size))
+    return {
+        "variant": name,
+        "model_kwargs": module.hparams.model_kwargs or {},
+        "params": profile.params,
+        "macs_no_scan": profile.macs_no_scan,
+        "macs_with_scan": profile.macs_with_scan,
+        "classes": list(module.class_names),
+        "input": {"name": "images", "shape": [1, 3, image_size, image_size], "layout": "NCHW", "color": "RGB"},
+        "normalization": {"mean": list(IMAGENET_MEAN), "std": list(IMAGENET_STD), "scale": 1 / 255},
+        "output": {
+            "name": "predictions",
+            "layout": "(1, cells, 4 + 1 + classes): x1 y1 x2 y2 in [0, 1], objectness logit, class logits",
+        },
+        "decode": {"conf_threshold": module.hparams.conf_threshold, "nms_iou": module.hparams.nms_iou},
+        "val_metrics": val_metrics,
+        "training_config": config_path,
+        "git_commit": git_commit(),
+    }
+
+
+def write_json_atomic(path: Path, payload: dict) -> None:
+    fd, tmp = tempfile.mkstemp(suffix=".json", dir=path.parent)
+    with os.fdopen(fd, "w") as f:
+        json.dump(payload, f, indent=2)
+        f.write("\n")
+    os.replace(tmp, path)
+
+
+class ExportCallback(pl.Callback):
+    """At the end of fit, export the best checkpoint's model to ONNX and ``torch.export`` (.pt2).
+
+    ONNX parity with onnxruntime is checked; a failure raises and writes nothing.
+
+    Args:
+        dirpath: where to write; default: the trainer's log dir, ``export/``.
+        image_size: the square input side; default: the data module's.
+        formats: any of ``onnx`` and ``pt2``.
+    """
+
+    def __init__(
+        self,
+        dirpath: str | None = None,
+        image_size: int | None = None,
+        formats: list[str] = ["onnx", "pt2"],  # noqa: B006 (jsonargparse needs a literal)
+    ) -> None:
+        self.dirpath, self.image_size, self.formats = dirpath, image_size, list(formats)
+
+    def on_fit_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        if trainer.fast_dev_run or not trainer.is_global_zero:
+            return
+        out = Path(self.dirpath or Path(trainer.log_dir or ".") / "export")
+        out.mkdir(parents=True, exist_ok=True)
+        best = getattr(trainer.checkpoint_callback, "best_model_path", "") if trainer.checkpoint_callback else ""
+        if best:
+            state = torch.load(best, map_location="cpu", weights_only=False)["state_dict"]
+            pl_module.model.load_state_dict({k[6:]: v for k, v in state.items() if k.startswith("model.")})
+        size = self.image_size or getattr(trainer.datamodule, "image_size", 224)
+        metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("val/")}
+        config = str(Path(trainer.log_dir or ".") / "config.yaml")
+        model = pl_module.model.cpu().eval()
+        card = model_card(pl_module, size, metrics, config)
+        stem = pl_module.hparams.model
+        if "onnx" in self.formats:
+            exported = export_onnx(model, out / f"{stem}.onnx", (size, size))
+            write_json_atomic(out / f"{stem}.onnx.json", {**card, "onnx_nodes": exported.num_nodes})
+        if "pt2" in self.formats:
+            program = torch.export.export(model, (torch.zeros(1, 3, size, size),))
+            tmp = out / f".{stem}.pt2.partial"
+            torch.export.save(program, tmp)
+            os.replace(tmp, out / f"{stem}.pt2")
+            write_json_atomic(out / f"{stem}.pt2.json", card)
