@@ -1,0 +1,224 @@
+"""Training: the losses, the modules, the CLI on the shipped configs, the export callback."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import onnxruntime as ort
+import pytest
+import torch
+import torch.nn.functional as F
+
+from edgenavmamba.cli import main
+from edgenavmamba.data.datamodule import YoloDataModule
+from edgenavmamba.data.generate import GenerateConfig, generate_dataset
+from edgenavmamba.training import DetectorModule, DistillationModule, load_detector_checkpoint
+from edgenavmamba.training.losses import DetectionLoss, assign_cells, cell_centres, feature_loss, kd_logit_loss
+from edgenavmamba.training.module import CheckpointError
+
+SIZE = 64
+
+
+@pytest.fixture(scope="module")
+def shapes(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("data") / "shapes"
+    generate_dataset(out, GenerateConfig(num_images=16, image_size=SIZE, seed=11), workers=1, progress=False)
+    return out
+
+
+def save_checkpoint(module: DetectorModule, path: Path) -> Path:
+    torch.save({"state_dict": module.state_dict(), "hyper_parameters": dict(module.hparams)}, path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def teacher_ckpt(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    torch.manual_seed(0)
+    teacher = DetectorModule(model="edgenavmamba_tiny", model_kwargs={"dims": [16, 16, 32, 64]})
+    return save_checkpoint(teacher, tmp_path_factory.mktemp("teacher") / "teacher.ckpt")
+
+
+def batch_of(shapes: Path, count: int = 4):
+    module = YoloDataModule(shapes, image_size=SIZE, batch_size=count, num_workers=0, augment=False)
+    module.setup("fit")
+    images, targets = next(iter(module.train_dataloader()))
+    assert sum(len(t["boxes"]) for t in targets) > 0, "the fixture batch needs objects"
+    return images, targets
+
+
+# --------------------------------------------------------------------------------------------
+# Losses
+# --------------------------------------------------------------------------------------------
+def test_tiny_model_overfits_a_tiny_batch_of_real_images(shapes: Path) -> None:
+    torch.manual_seed(0)
+    images, targets = batch_of(shapes)
+    module = DetectorModule(model="edgenavmamba_tiny")
+    optimizer = torch.optim.Adam(module.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(80):
+        loss = module.detection_loss(module.model(images), targets, images)["loss"]
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        losses.append(loss.item())
+    assert np.mean(losses[-5:]) < 0.4 * np.mean(losses[:5]), losses[::10]
+
+
+def test_every_box_gets_a_cell_and_cells_take_the_smallest_box() -> None:
+    centres = cell_centres(torch.zeros(1, 64, 8), (64, 64))
+    cell = torch.tensor([1 / 8, 1 / 8])
+    big = torch.tensor([0.0, 0.0, 1.0, 1.0])
+    tiny = torch.tensor([0.51, 0.51, 0.53, 0.53])  # smaller than a cell, between centres
+    assigned = assign_cells(centres, torch.stack([big, tiny]), cell)
+    assert (assigned == 1).sum() == 1 and (assigned == 0).sum() > 1
+    nearest = ((centres - 0.52) ** 2).sum(1).argmin()
+    assert assigned[nearest] == 1
+
+
+def test_detection_loss_has_gradients_even_without_objects() -> None:
+    predictions = torch.randn(2, 64, 8, requires_grad=True)
+    empty = {"boxes": torch.zeros(0, 4), "labels": torch.zeros(0, dtype=torch.long)}
+    losses = DetectionLoss()(predictions, [empty, empty], (64, 64))
+    losses["loss"].backward()
+    assert torch.isfinite(predictions.grad).all() and losses["box"] == 0
+
+
+def test_kd_term_equals_the_hand_computed_value() -> None:
+    student = torch.tensor([[[1.0, 0.0, -1.0], [0.5, 0.5, 0.0]]])
+    teacher = torch.tensor([[[2.0, 0.0, 0.0], [0.0, 1.0, 0.0]]])
+    weights = torch.tensor([[1.0, 0.5]])
+    T = 2.0
+    expected = 0.0
+    for cell, w in enumerate([1.0, 0.5]):
+        p = np.exp(teacher[0, cell].numpy() / T) / np.exp(teacher[0, cell].numpy() / T).sum()
+        q = np.exp(student[0, cell].numpy() / T) / np.exp(student[0, cell].numpy() / T).sum()
+        expected += w * (p * np.log(p / q)).sum()
+    expected = T**2 * expected / 1.5
+    assert kd_logit_loss(student, teacher, T, weights).item() == pytest.approx(expected, rel=1e-5)
+
+
+def test_feature_term_equals_the_hand_computed_value() -> None:
+    adapters = torch.nn.ModuleList([torch.nn.Conv2d(1, 2, 1, bias=False)])
+    adapters[0].weight.data = torch.tensor([[[[2.0]]], [[[-1.0]]]])
+    student = [torch.tensor([[[[1.0, 2.0]]]])]
+    teacher = [torch.tensor([[[[1.0, 1.0]], [[0.0, 0.0]]]])]
+    # adapted: [[2, 4], [-1, -2]]; squared errors: (1, 9, 1, 4) -> mean 3.75
+    assert feature_loss(student, teacher, adapters).item() == pytest.approx(3.75)
+    assert F.mse_loss(adapters[0](student[0]), teacher[0]).item() == pytest.approx(3.75)
+
+
+# --------------------------------------------------------------------------------------------
+# Distillation
+# --------------------------------------------------------------------------------------------
+def test_teacher_is_frozen_through_a_distillation_step(shapes: Path, teacher_ckpt: Path) -> None:
+    module = DistillationModule(teacher_checkpoint=str(teacher_ckpt), model="edgenavmamba_tiny")
+    before = {k: v.clone() for k, v in module.teacher.state_dict().items()}
+    module.train()
+    assert not module.teacher.training and module.model.training
+    optimizer = torch.optim.Adam(module.trainable_parameters(), lr=1e-2)
+    images, targets = batch_of(shapes)
+    with pytest.warns(UserWarning):  # self.log outside a Trainer
+        loss = module.training_step((images, targets), 0)
+    optimizer.zero_grad()
+    loss.backward()
+    optimizer.step()
+    after = module.teacher.state_dict()
+    assert all(torch.equal(before[k], after[k]) for k in before)
+    assert all(p.grad is None for p in module.teacher.parameters())
+    assert not any(k.startswith("teacher.") for k in module.state_dict())
+
+
+def test_teacher_with_other_classes_is_refused(tmp_path: Path) -> None:
+    other = DetectorModule(model="edgenavmamba_tiny", class_names=["cone", "ball", "box"])
+    path = save_checkpoint(other, tmp_path / "other.ckpt")
+    with pytest.raises(CheckpointError, match="teacher classes"):
+        DistillationModule(teacher_checkpoint=str(path), model="edgenavmamba_tiny")
+
+
+def test_bad_checkpoints_are_clear_errors(tmp_path: Path, teacher_ckpt: Path) -> None:
+    with pytest.raises(CheckpointError, match="no such checkpoint"):
+        load_detector_checkpoint(tmp_path / "missing.ckpt")
+    (tmp_path / "corrupt.ckpt").write_bytes(b"\x00not a checkpoint")
+    with pytest.raises(CheckpointError, match="not a readable Lightning checkpoint"):
+        load_detector_checkpoint(tmp_path / "corrupt.ckpt")
+    checkpoint = torch.load(teacher_ckpt, weights_only=False)
+    checkpoint["hyper_parameters"]["model"] = "edgenavmamba_student"
+    torch.save(checkpoint, tmp_path / "mismatched.ckpt")
+    with pytest.raises(CheckpointError, match="weights do not fit edgenavmamba_student"):
+        load_detector_checkpoint(tmp_path / "mismatched.ckpt")
+
+
+# --------------------------------------------------------------------------------------------
+# The CLI on the shipped configs
+# --------------------------------------------------------------------------------------------
+TINY_KWARGS = '{"dims": [8, 16, 32, 64], "depths": [1, 1, 1, 1], "head_dim": 16, "head_depth": 1}'
+
+
+def tiny_args(shapes: Path, keep_variant: bool = False) -> list[str]:
+    """Overrides that make any config tiny: the tiny variant, or the config's variant at tiny widths."""
+    model = (
+        ["--model.init_args.model_kwargs", TINY_KWARGS]
+        if keep_variant
+        else ["--model.init_args.model", "edgenavmamba_tiny"]
+    )
+    return [
+        *model,
+        "--data.init_args.data", str(shapes),
+        "--data.init_args.image_size", str(SIZE),
+        "--data.init_args.batch_size", "4",
+        "--data.init_args.num_workers", "0",
+    ]  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "configs",
+    [
+        ["configs/teacher.yaml"],
+        ["configs/student.yaml"],
+        ["configs/student.yaml", "configs/ablations/student_no_kd.yaml"],
+        ["configs/student.yaml", "configs/ablations/student_nossm.yaml"],
+        ["configs/student.yaml", "configs/ablations/student_unshared.yaml"],
+    ],
+)
+def test_fast_dev_run_of_every_config(configs, shapes: Path, teacher_ckpt: Path, tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)  # bare config names resolve to the shipped files from anywhere
+    args = ["fit"] + [a for c in configs for a in ("--config", Path(c).name if len(configs) == 1 else c)]
+    ablation = configs[-1].endswith(("nossm.yaml", "unshared.yaml"))
+    args += [*tiny_args(shapes, keep_variant=ablation), "--trainer.fast_dev_run", "true"]
+    if not configs[-1].endswith(("teacher.yaml", "no_kd.yaml")):
+        args += ["--model.init_args.teacher_checkpoint", str(teacher_ckpt)]
+    assert main(args) == 0
+
+
+def test_cli_errors_are_one_line(shapes: Path, tmp_path: Path, monkeypatch, capsys) -> None:
+    monkeypatch.chdir(tmp_path)
+    base = ["fit", "--config", "student.yaml", *tiny_args(shapes), "--trainer.fast_dev_run", "true"]
+    assert main(base) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no such checkpoint" in err and "configs/teacher.yaml" in err
+    assert main(["fit", "--config", "studnet.yaml"]) == 2
+    assert "not found; pass a YAML path or one of" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_info:
+        main(["fit", "--config", "teacher.yaml", *tiny_args(shapes), "--model.init_args.lamda", "2"])
+    assert exit_info.value.code == 2
+    assert "lamda" in capsys.readouterr().err
+
+
+def test_export_callback_writes_files_that_load_and_agree(shapes: Path, tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    args = ["fit", "--config", "teacher.yaml", *tiny_args(shapes)]
+    args += ["--trainer.max_epochs", "1", "--trainer.limit_train_batches", "2", "--trainer.limit_val_batches", "1"]
+    assert main(args) == 0
+    export = tmp_path / "runs/teacher/export"
+    card = json.loads((export / "edgenavmamba_tiny.onnx.json").read_text())
+    assert card["classes"] == ["red", "blue", "black"] and card["input"]["shape"] == [1, 3, SIZE, SIZE]
+    assert {"variant", "params", "macs_no_scan", "normalization", "val_metrics", "git_commit"} <= set(card)
+    module = load_detector_checkpoint(tmp_path / "runs/teacher/checkpoints/best.ckpt")
+    image = torch.randn(1, 3, SIZE, SIZE)
+    with torch.no_grad():
+        expected = module.model(image).numpy()
+    session = ort.InferenceSession(str(export / "edgenavmamba_tiny.onnx"), providers=["CPUExecutionProvider"])
+    np.testing.assert_allclose(session.run(None, {"images": image.numpy()})[0], expected, atol=1e-4)
+    if (export / "edgenavmamba_tiny.pt2").exists():
+        program = torch.export.load(export / "edgenavmamba_tiny.pt2")
+        np.testing.assert_allclose(program.module()(image).detach().numpy(), expected, atol=1e-5)
