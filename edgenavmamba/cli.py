@@ -184,6 +184,46 @@ def _run_dataset(args: argparse.Namespace) -> int:
 
 
 # --------------------------------------------------------------------------------------------
+# evaluate, export
+# --------------------------------------------------------------------------------------------
+def _add_evaluate_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--weights", required=True, help="a .ckpt from edgenav fit, or an exported .onnx")
+    parser.add_argument("--data", required=True, help="YOLO dataset folder or data.yaml (its val split is used)")
+    parser.add_argument("--image-size", type=int, default=None, help="default: the ONNX input's, or 224")
+    parser.add_argument("--batch-size", type=int, default=16)
+    parser.add_argument("--json", action="store_true")
+
+
+def _run_evaluate(args: argparse.Namespace) -> int:
+    from edgenavmamba.evaluate import evaluate
+
+    result = evaluate(args.weights, args.data, args.image_size, args.batch_size)
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    print(f"{result['weights']} on {result['data']} ({result['images']} val images)")
+    print(f"mAP@0.5 {result['map50']:.4f}   mAP@0.5:0.95 {result['map50_95']:.4f}")
+    for name, ap in result["per_class"].items():
+        print(f"  {name:10s} AP@0.5 {ap['ap50']:.4f}   AP@0.5:0.95 {ap['ap50_95']:.4f}")
+    return 0
+
+
+def _add_export_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--weights", required=True, help="a .ckpt from edgenav fit")
+    parser.add_argument("--format", choices=["onnx", "pt2"], default="onnx", help="ONNX, or torch.export's .pt2")
+    parser.add_argument("--out", required=True, help="file to write (a model card JSON goes beside it)")
+    parser.add_argument("--image-size", type=int, default=224)
+
+
+def _run_export(args: argparse.Namespace) -> int:
+    from edgenavmamba.training.callbacks import export_checkpoint
+
+    path = export_checkpoint(args.weights, args.out, args.format, args.image_size)
+    print(f"wrote {path} and {path.name}.json")
+    return 0
+
+
+# --------------------------------------------------------------------------------------------
 # dispatcher
 # --------------------------------------------------------------------------------------------
 Command = tuple[str, Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]
@@ -191,6 +231,8 @@ Command = tuple[str, Callable[[argparse.ArgumentParser], None], Callable[[argpar
 COMMANDS: dict[str, Command] = {
     "info": ("print params, size and MACs of a registered model", _add_info_args, _run_info),
     "dataset": ("generate, preview and check YOLO-format detection data", _add_dataset_args, _run_dataset),
+    "evaluate": ("mAP of a checkpoint or an ONNX export on a YOLO folder", _add_evaluate_args, _run_evaluate),
+    "export": ("export a checkpoint to ONNX (parity-checked) or torch.export", _add_export_args, _run_export),
 }
 
 

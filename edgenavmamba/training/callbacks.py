@@ -49,6 +49,31 @@ def write_json_atomic(path: Path, payload: dict) -> None:
     os.replace(tmp, path)
 
 
+def export_model(module, out: Path, fmt: str, image_size: int, val_metrics: dict, config: str | None) -> Path:
+    """Write ``module.model`` as ONNX (parity-checked) or ``.pt2``, with its model card beside it."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    model = module.model.cpu().eval()
+    card = model_card(module, image_size, val_metrics, config)
+    if fmt == "onnx":
+        exported = export_onnx(model, out, (image_size, image_size))
+        card["onnx_nodes"] = exported.num_nodes
+    else:
+        program = torch.export.export(model, (torch.zeros(1, 3, image_size, image_size),))
+        tmp = out.with_name(f".partial.{out.name}")  # torch.export.save wants the .pt2 suffix
+        torch.export.save(program, tmp)
+        os.replace(tmp, out)
+    write_json_atomic(out.with_name(out.name + ".json"), card)
+    return out
+
+
+def export_checkpoint(checkpoint: str | Path, out: str | Path, fmt: str = "onnx", image_size: int = 224) -> Path:
+    """Export a DetectorModule checkpoint (``edgenav export``)."""
+    from edgenavmamba.training.module import load_detector_checkpoint
+
+    module = load_detector_checkpoint(checkpoint)
+    return export_model(module, Path(out), fmt, image_size, {}, None)
+
+
 class ExportCallback(pl.Callback):
     """At the end of fit, export the best checkpoint's model to ONNX and ``torch.export`` (.pt2).
 
@@ -79,16 +104,10 @@ class ExportCallback(pl.Callback):
             pl_module.model.load_state_dict({k[6:]: v for k, v in state.items() if k.startswith("model.")})
         size = self.image_size or getattr(trainer.datamodule, "image_size", 224)
         metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("val/")}
+        if trainer.checkpoint_callback is not None and trainer.checkpoint_callback.best_model_score is not None:
+            metrics["best/" + str(trainer.checkpoint_callback.monitor)] = float(
+                trainer.checkpoint_callback.best_model_score
+            )
         config = str(Path(trainer.log_dir or ".") / "config.yaml")
-        model = pl_module.model.cpu().eval()
-        card = model_card(pl_module, size, metrics, config)
-        stem = pl_module.hparams.model
-        if "onnx" in self.formats:
-            exported = export_onnx(model, out / f"{stem}.onnx", (size, size))
-            write_json_atomic(out / f"{stem}.onnx.json", {**card, "onnx_nodes": exported.num_nodes})
-        if "pt2" in self.formats:
-            program = torch.export.export(model, (torch.zeros(1, 3, size, size),))
-            tmp = out / f".{stem}.pt2.partial"
-            torch.export.save(program, tmp)
-            os.replace(tmp, out / f"{stem}.pt2")
-            write_json_atomic(out / f"{stem}.pt2.json", card)
+        for fmt in self.formats:
+            export_model(pl_module, out / f"{pl_module.hparams.model}.{fmt}", fmt, size, metrics, config)
