@@ -1,0 +1,93 @@
+"""edgenav evaluate and edgenav export: checkpoint and ONNX agree; bad weights are clear errors."""
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+import torch
+
+from edgenavmamba.cli import main
+from edgenavmamba.data.datamodule import YoloDataModule
+from edgenavmamba.data.generate import GenerateConfig, generate_dataset
+from edgenavmamba.evaluate import evaluate
+from edgenavmamba.training import DetectorModule
+
+SIZE = 64
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path]:
+    """A tiny detector fitted to 12 images, its checkpoint and ONNX export, and data whose val
+    split holds the same images (so its mAP is far from zero)."""
+    root = tmp_path_factory.mktemp("eval")
+    data = root / "shapes"
+    generate_dataset(data, GenerateConfig(num_images=12, image_size=SIZE, seed=21, val_fraction=0.0), progress=False)
+    for kind in ("images", "labels"):
+        shutil.rmtree(data / kind / "val")
+        shutil.copytree(data / kind / "train", data / kind / "val")
+    torch.manual_seed(0)
+    module = DetectorModule(model="edgenavmamba_tiny")
+    loader = YoloDataModule(data, image_size=SIZE, batch_size=12, num_workers=0, augment=False)
+    loader.setup("fit")
+    images, targets = next(iter(loader.train_dataloader()))
+    optimizer = torch.optim.Adam(module.parameters(), lr=3e-3)
+    for _ in range(150):
+        loss = module.detection_loss(module.model(images), targets, images)["loss"]
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    module.eval()
+    ckpt = root / "tiny.ckpt"
+    torch.save({"state_dict": module.state_dict(), "hyper_parameters": dict(module.hparams)}, ckpt)
+    onnx = root / "tiny.onnx"
+    assert main(["export", "--weights", str(ckpt), "--out", str(onnx), "--image-size", str(SIZE)]) == 0
+    return ckpt, onnx, data
+
+
+def test_onnx_and_checkpoint_give_the_same_map(trained) -> None:
+    ckpt, onnx, data = trained
+    from_ckpt = evaluate(ckpt, data, image_size=SIZE)
+    from_onnx = evaluate(onnx, data)  # input size read from the graph
+    assert from_ckpt["map50"] > 0.2, from_ckpt
+    assert abs(from_ckpt["map50"] - from_onnx["map50"]) <= 0.005
+    assert abs(from_ckpt["map50_95"] - from_onnx["map50_95"]) <= 0.005
+    assert set(from_onnx["per_class"]) <= {"red", "blue", "black"}
+
+
+def test_evaluate_json(trained, capsys) -> None:
+    ckpt, _, data = trained
+    assert main(["evaluate", "--weights", str(ckpt), "--data", str(data), "--image-size", str(SIZE), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert {"map50", "map50_95", "per_class"} <= set(result)
+
+
+def test_export_writes_a_model_card_and_a_loadable_pt2(trained, tmp_path: Path) -> None:
+    ckpt, onnx, _ = trained
+    card = json.loads(onnx.with_name(onnx.name + ".json").read_text())
+    assert card["input"]["shape"] == [1, 3, SIZE, SIZE] and card["onnx_nodes"] > 0
+    out = tmp_path / "tiny.pt2"
+    assert (
+        main(["export", "--weights", str(ckpt), "--format", "pt2", "--out", str(out), "--image-size", str(SIZE)]) == 0
+    )
+    program = torch.export.load(out)
+    assert program.module()(torch.zeros(1, 3, SIZE, SIZE)).shape == (1, 64, 8)
+
+
+def test_onnx_with_the_wrong_input_shape_is_a_clear_error(trained, capsys) -> None:
+    _, onnx, data = trained
+    assert main(["evaluate", "--weights", str(onnx), "--data", str(data), "--image-size", "224"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and str(onnx) in err and "[1, 3, 224, 224]" in err
+
+
+def test_missing_and_corrupt_weights_are_clear_errors(trained, tmp_path: Path, capsys) -> None:
+    _, _, data = trained
+    assert main(["evaluate", "--weights", str(tmp_path / "none.onnx"), "--data", str(data)]) == 2
+    assert "no such file" in capsys.readouterr().err
+    bad = tmp_path / "bad.onnx"
+    bad.write_bytes(b"garbage")
+    assert main(["evaluate", "--weights", str(bad), "--data", str(data)]) == 2
+    assert "onnxruntime cannot load it" in capsys.readouterr().err
+    assert main(["export", "--weights", str(tmp_path / "none.ckpt"), "--out", str(tmp_path / "x.onnx")]) == 2
+    assert "no such checkpoint" in capsys.readouterr().err
