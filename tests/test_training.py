@@ -222,3 +222,18 @@ def test_export_callback_writes_files_that_load_and_agree(shapes: Path, tmp_path
     if (export / "edgenavmamba_tiny.pt2").exists():
         program = torch.export.load(export / "edgenavmamba_tiny.pt2")
         np.testing.assert_allclose(program.module()(image).detach().numpy(), expected, atol=1e-5)
+
+
+def test_ddp_with_two_cpu_processes_and_gloo(shapes: Path, tmp_path: Path) -> None:
+    """The same config under Lightning's DDP (how users scale out to GPU clusters)."""
+    import shutil
+    import subprocess
+
+    command = [shutil.which("edgenav"), "fit", "--config", "teacher.yaml", *tiny_args(shapes)]
+    command += ["--trainer.strategy", "ddp", "--trainer.devices", "2", "--trainer.accelerator", "cpu"]
+    command += ["--trainer.max_epochs", "1", "--trainer.limit_train_batches", "2", "--trainer.limit_val_batches", "2"]
+    result = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "distributed_backend=gloo" in result.stderr + result.stdout
+    assert (tmp_path / "runs/teacher/checkpoints/best.ckpt").exists()
+    assert (tmp_path / "runs/teacher/export/edgenavmamba_tiny.onnx").exists()

@@ -94,9 +94,10 @@ class ExportCallback(pl.Callback):
         self.dirpath, self.image_size, self.formats = dirpath, image_size, list(formats)
 
     def on_fit_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        log_dir = trainer.log_dir  # a collective under DDP: every rank must ask
         if trainer.fast_dev_run or not trainer.is_global_zero:
             return
-        out = Path(self.dirpath or Path(trainer.log_dir or ".") / "export")
+        out = Path(self.dirpath or Path(log_dir or ".") / "export")
         out.mkdir(parents=True, exist_ok=True)
         best = getattr(trainer.checkpoint_callback, "best_model_path", "") if trainer.checkpoint_callback else ""
         if best:
@@ -108,6 +109,6 @@ class ExportCallback(pl.Callback):
             metrics["best/" + str(trainer.checkpoint_callback.monitor)] = float(
                 trainer.checkpoint_callback.best_model_score
             )
-        config = str(Path(trainer.log_dir or ".") / "config.yaml")
+        config = str(Path(log_dir or ".") / "config.yaml")
         for fmt in self.formats:
             export_model(pl_module, out / f"{pl_module.hparams.model}.{fmt}", fmt, size, metrics, config)

@@ -78,21 +78,22 @@ class DetectorModule(pl.LightningModule):
         images, targets = batch
         predictions = self.model(images)
         losses = self.detection_loss(predictions, targets, images)
-        self.log("val/loss", losses["loss"], batch_size=len(images), prog_bar=True)
+        self.log("val/loss", losses["loss"], batch_size=len(images), prog_bar=True, sync_dist=True)
         detections = decode_detections(predictions, self.hparams.eval_conf_threshold, self.hparams.nms_iou)
         self.val_map.update(detections, targets)
 
     def on_validation_epoch_end(self) -> None:
         result = self.val_map.compute()
         self.val_map.reset()
-        self.log("val/map50_95", result["map"], prog_bar=True)
+        # The metric has already gathered every rank's detections: the values agree across ranks.
+        self.log("val/map50_95", result["map"], prog_bar=True, sync_dist=True)
         metrics = {"val/map50": result["map_50"]}
         # torchmetrics' "classes" is a tensor of ids, not a metric: turn it into per-class keys.
         classes = result["classes"].reshape(-1).tolist()
         per_class = result["map_per_class"].reshape(-1).tolist()
         for class_id, ap in zip(classes, per_class, strict=True):
             metrics[f"val/ap50_95_{self.class_names[int(class_id)]}"] = torch.tensor(ap)
-        self.log_dict(metrics)
+        self.log_dict(metrics, sync_dist=True)
 
     def configure_optimizers(self) -> dict:
         optimizer = torch.optim.Adam(self.trainable_parameters(), lr=self.hparams.lr)
