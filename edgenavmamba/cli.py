@@ -21,7 +21,7 @@ LIGHTNING_COMMANDS = {
     "fit": "train a detector (LightningCLI; --config FILE, see configs/)",
     "validate": "validate a detector (LightningCLI)",
     "test": "test a detector (LightningCLI)",
-    "predict": "run a detector over a data module (LightningCLI)",
+    "predict": "boxes for images, a folder or a video: --weights W --source S (else LightningCLI's predict)",
 }
 
 
@@ -223,6 +223,30 @@ def _run_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def predict_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="edgenav predict",
+        description="Detect boxes in an image, a folder of images or a video; "
+        "write annotated images and predictions.json. (Without --source: LightningCLI's predict.)",
+    )
+    parser.add_argument("--weights", required=True, help="a .ckpt from edgenav fit, or an exported .onnx")
+    parser.add_argument("--source", required=True, help="an image, a folder of images, or a video file")
+    parser.add_argument("--out", default="runs/predict", help="output folder (default runs/predict)")
+    parser.add_argument("--image-size", type=int, default=None, help="default: the ONNX input's, or 224")
+    parser.add_argument("--conf", type=float, default=0.25, help="confidence threshold (paper: 0.25)")
+    parser.add_argument("--iou", type=float, default=0.45, help="NMS IoU threshold (paper: 0.45)")
+    return parser
+
+
+def _run_predict(argv: Sequence[str]) -> int:
+    from edgenavmamba.predict import predict
+
+    args = predict_parser().parse_args(argv)
+    path = predict(args.weights, args.source, args.out, args.image_size, args.conf, args.iou)
+    print(f"wrote {path} and annotated images in {path.parent / 'annotated'}")
+    return 0
+
+
 # --------------------------------------------------------------------------------------------
 # dispatcher
 # --------------------------------------------------------------------------------------------
@@ -263,6 +287,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
+        if argv[:1] == ["predict"] and any(a == "--source" or a.startswith("--source=") for a in argv):
+            return _run_predict(argv[1:])
         if argv and argv[0] in LIGHTNING_COMMANDS:
             return run_lightning(argv)
         parser = build_parser()

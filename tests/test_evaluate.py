@@ -91,3 +91,40 @@ def test_missing_and_corrupt_weights_are_clear_errors(trained, tmp_path: Path, c
     assert "onnxruntime cannot load it" in capsys.readouterr().err
     assert main(["export", "--weights", str(tmp_path / "none.ckpt"), "--out", str(tmp_path / "x.onnx")]) == 2
     assert "no such checkpoint" in capsys.readouterr().err
+
+
+def test_predict_on_a_folder_and_a_video(trained, tmp_path: Path) -> None:
+    import cv2
+
+    ckpt, onnx, data = trained
+    folder = data / "images" / "val"
+    out = tmp_path / "pred"
+    assert main(["predict", "--weights", str(onnx), "--source", str(folder), "--out", str(out)]) == 0
+    result = json.loads((out / "predictions.json").read_text())
+    assert len(result["frames"]) == len(list(folder.glob("*.png")))
+    assert sum(len(f["detections"]) for f in result["frames"]) > 0
+    assert len(list((out / "annotated").glob("*.png"))) == len(result["frames"])
+    video = tmp_path / "clip.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 5, (SIZE, SIZE))
+    for path in sorted(folder.glob("*.png"))[:3]:
+        writer.write(cv2.imread(str(path)))
+    writer.release()
+    out = tmp_path / "pred_video"
+    assert (
+        main(["predict", "--weights", str(ckpt), "--source", str(video), "--out", str(out), "--image-size", "64"]) == 0
+    )
+    frames = json.loads((out / "predictions.json").read_text())["frames"]
+    assert [f["source"] for f in frames] == ["frame_000000", "frame_000001", "frame_000002"]
+
+
+def test_predict_bad_sources_are_clear_errors(trained, tmp_path: Path, capsys) -> None:
+    _, onnx, _ = trained
+    (tmp_path / "broken.mp4").write_bytes(b"not a video")
+    assert main(["predict", "--weights", str(onnx), "--source", str(tmp_path / "broken.mp4")]) == 2
+    assert "cannot read a frame" in capsys.readouterr().err
+    (tmp_path / "imgs").mkdir()
+    (tmp_path / "imgs" / "a.png").write_bytes(b"garbage")
+    assert (
+        main(["predict", "--weights", str(onnx), "--source", str(tmp_path / "imgs"), "--out", str(tmp_path / "o")]) == 2
+    )
+    assert "a.png: corrupt or unreadable image" in capsys.readouterr().err

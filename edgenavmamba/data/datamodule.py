@@ -28,6 +28,14 @@ IMAGENET_STD = (0.229, 0.224, 0.225)
 log = logging.getLogger(__name__)
 
 
+def to_model_input(
+    image: np.ndarray, mean: tuple[float, ...] = IMAGENET_MEAN, std: tuple[float, ...] = IMAGENET_STD
+) -> torch.Tensor:
+    """An RGB uint8 image (already at the model's size) -> normalised ``(3, H, W)`` float tensor."""
+    scaled = (image.astype(np.float32) - np.asarray(mean, np.float32) * 255) / (np.asarray(std, np.float32) * 255)
+    return torch.from_numpy(scaled.transpose(2, 0, 1).copy())
+
+
 def yolo_to_xyxy(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``class cx cy w h`` rows -> normalised ``x1 y1 x2 y2`` boxes and int class ids."""
     cx, cy, w, h = rows[:, 1], rows[:, 2], rows[:, 3], rows[:, 4]
@@ -86,9 +94,7 @@ class YoloDetectionDataset(Dataset):
         std: tuple[float, float, float] = IMAGENET_STD,
     ) -> None:
         self.samples, self.num_classes, self.image_size = samples, num_classes, image_size
-        self.augment = augment
-        self.mean = np.asarray(mean, np.float32) * 255
-        self.std = np.asarray(std, np.float32) * 255
+        self.augment, self.mean, self.std = augment, mean, std
 
     def __len__(self) -> int:
         return len(self.samples)
@@ -111,8 +117,10 @@ class YoloDetectionDataset(Dataset):
             # torch's RNG is seeded per loader worker from the loader's generator: runs repeat.
             rng = np.random.default_rng([index, int(torch.randint(2**31, (1,)).item())])
             image, boxes, labels = self.augment(image, boxes, labels, rng)
-        tensor = torch.from_numpy(((image.astype(np.float32) - self.mean) / self.std).transpose(2, 0, 1).copy())
-        return tensor, {"boxes": torch.from_numpy(boxes).reshape(-1, 4), "labels": torch.from_numpy(labels)}
+        return to_model_input(image, self.mean, self.std), {
+            "boxes": torch.from_numpy(boxes).reshape(-1, 4),
+            "labels": torch.from_numpy(labels),
+        }
 
 
 def collate_detections(batch: list) -> tuple[torch.Tensor, list[dict[str, torch.Tensor]]]:
