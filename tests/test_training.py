@@ -237,3 +237,43 @@ def test_ddp_with_two_cpu_processes_and_gloo(shapes: Path, tmp_path: Path) -> No
     assert "distributed_backend=gloo" in result.stderr + result.stdout
     assert (tmp_path / "runs/teacher/checkpoints/best.ckpt").exists()
     assert (tmp_path / "runs/teacher/export/edgenavmamba_tiny.onnx").exists()
+
+
+def test_sigkill_mid_epoch_then_resume_ends_like_an_uninterrupted_run(shapes: Path, tmp_path: Path) -> None:
+    import csv
+    import shutil
+    import signal
+    import subprocess
+    import time
+
+    def command(*extra: str) -> list[str]:
+        args = [shutil.which("edgenav"), "fit", "--config", "teacher.yaml", *tiny_args(shapes)]
+        args[args.index("--data.init_args.batch_size") + 1] = "2"
+        return [*args, "--trainer.max_epochs", "4", "--trainer.limit_val_batches", "2", *extra]
+
+    def final_val_loss(run: Path) -> tuple[float, int]:
+        """The last run's last val/loss and epoch."""
+        logs = sorted((run / "runs/teacher").glob("version_*/metrics.csv"), key=lambda p: int(p.parent.name[8:]))
+        rows = [r for r in csv.DictReader(logs[-1].open()) if r.get("val/loss")]
+        return float(rows[-1]["val/loss"]), int(rows[-1]["epoch"])
+
+    clean, killed = tmp_path / "clean", tmp_path / "killed"
+    clean.mkdir(), killed.mkdir()
+    subprocess.run(command(), cwd=clean, check=True, capture_output=True, timeout=600)
+
+    process = subprocess.Popen(command(), cwd=killed, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    last = killed / "runs/teacher/checkpoints/last.ckpt"
+    deadline = time.time() + 300
+    while not last.exists() and time.time() < deadline and process.poll() is None:
+        time.sleep(0.02)
+    time.sleep(0.3)  # into the next epoch
+    assert process.poll() is None, "the run ended before it could be killed"
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    saved = last.read_bytes()
+    assert saved, "last.ckpt must be a complete file"
+    resumed = subprocess.run(command("--ckpt_path", str(last)), cwd=killed, capture_output=True, text=True, timeout=600)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    (a, epoch_a), (b, epoch_b) = final_val_loss(clean), final_val_loss(killed)
+    assert epoch_a == epoch_b == 3
+    assert abs(a - b) <= 0.15 * abs(a), (a, b)
