@@ -77,8 +77,17 @@ def run_lightning(argv: Sequence[str]) -> int:
         subclass_mode_data=True,
         args=resolve_config_args(argv),
         save_config_kwargs={"overwrite": True},
+        # Raise instead of printing usage, so that a bad key becomes one line (see main).
+        parser_kwargs={"exit_on_error": False, **{c: {"exit_on_error": False} for c in LIGHTNING_COMMANDS}},
     )
     return 0
+
+
+def config_error_line(error: argparse.ArgumentError) -> str:
+    """jsonargparse's nested report, cut to its most specific line."""
+    lines = [line.strip() for line in str(error).splitlines() if line.strip()]
+    specific = next((line for line in lines if "not accepted" in line or "is required" in line), "")
+    return " ".join(dict.fromkeys([lines[0] if lines else "invalid configuration", specific])).strip()
 
 
 # --------------------------------------------------------------------------------------------
@@ -299,6 +308,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return COMMANDS[args.command][2](args)
     except EdgeNavError as error:
         print(f"edgenav: error: {error}", file=sys.stderr)
+        return 2
+    except argparse.ArgumentError as error:
+        configs = [argv[i + 1] for i, a in enumerate(argv[:-1]) if a in ("--config", "-c")]
+        where = f" (config: {', '.join(configs)})" if configs else ""
+        hint = f"; see edgenav {argv[0]} --help or --print_config" if argv else ""
+        print(f"edgenav: error: {config_error_line(error)}{where}{hint}", file=sys.stderr)
         return 2
     except Exception as error:
         # LightningCLI / jsonargparse wrap errors raised while building the model or data.

@@ -198,10 +198,9 @@ def test_cli_errors_are_one_line(shapes: Path, tmp_path: Path, monkeypatch, caps
     assert err.count("\n") == 1 and "no such checkpoint" in err and "configs/teacher.yaml" in err
     assert main(["fit", "--config", "studnet.yaml"]) == 2
     assert "not found; pass a YAML path or one of" in capsys.readouterr().err
-    with pytest.raises(SystemExit) as exit_info:
-        main(["fit", "--config", "teacher.yaml", *tiny_args(shapes), "--model.init_args.lamda", "2"])
-    assert exit_info.value.code == 2
-    assert "lamda" in capsys.readouterr().err
+    assert main(["fit", "--config", "teacher.yaml", *tiny_args(shapes), "--model.init_args.lamda", "2"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Option 'lamda' is not accepted" in err
 
 
 def test_export_callback_writes_files_that_load_and_agree(shapes: Path, tmp_path: Path, monkeypatch) -> None:
