@@ -67,10 +67,10 @@ def machine_info() -> dict[str, object]:
 
 
 def git_commit() -> str:
-    """HEAD's hash, with ``-dirty`` when the work tree has uncommitted changes to tracked files."""
+    """HEAD's hash, with ``-dirty`` when the work tree differs from it (new files included)."""
     try:
         head = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "-uno"], capture_output=True, text=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain"], capture_output=True, text=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
     return head + ("-dirty" if dirty else "")
