@@ -83,6 +83,10 @@ def randomization_params():
 class BoxRoomEnv(MiniWorldEnv):
     """A MiniWorld room with boxes, built from a fixed :class:`SceneSpec` or a per-reset sampler.
 
+    Several envs can live in one process: MiniWorld compiles every env's static scene into GL
+    display list 1, so that two envs would render each other's rooms; this env recompiles the list
+    whenever it renders after another env did.
+
     Args:
         image_size: ``(width, height)`` of the rendered observation.
         scene: a fixed scene, used on every reset.
@@ -113,6 +117,17 @@ class BoxRoomEnv(MiniWorldEnv):
             params=randomization_params(),
             domain_rand=domain_rand,
         )
+
+    _compiled_for: BoxRoomEnv | None = None  # whose scene display list 1 holds now
+
+    def _render_static(self) -> None:
+        super()._render_static()
+        BoxRoomEnv._compiled_for = self
+
+    def _render_world(self, frame_buffer, render_agent):
+        if BoxRoomEnv._compiled_for is not self:
+            self._render_static()
+        return super()._render_world(frame_buffer, render_agent)
 
     def _gen_world(self) -> None:
         if self.scene is not None:

@@ -1,0 +1,270 @@
+"""Goal navigation in a MiniWorld room: reach the goal box among one, two or three boxes.
+
+:class:`GoalBoxEnv` is the simulator side: RGB observations, the actions ``left``, ``right`` and
+``forward``, and the reward terms of the paper's Table I that need no notion of "visible".
+:class:`BoxStateWrapper` turns observations into the ``5n + a`` state through a box provider and
+pays the visibility terms, because "visible" must mean what the state shows: with a detector in
+the loop, a goal the detector misses is not visible.
+
+State (n = 3 classes, a = 3 actions, 18 values): ``x1, y1, x2, y2`` of the best box of each class,
+normalised to [0, 1] and zero when not detected, then the one-hot goal class, then the one-hot last
+action (zero at the start of an episode).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from edgenavmamba.envs.labels import visible_boxes
+from edgenavmamba.envs.scene import CLASS_NAMES, BoxRoomEnv, BoxSpec, SceneSpec
+
+SCENARIOS = {"one_box": 1, "two_boxes": 2, "three_boxes": 3}
+ACTIONS = ("left", "right", "forward")
+LEFT, RIGHT, FORWARD = range(3)
+OPPOSITE = {LEFT: RIGHT, RIGHT: LEFT}
+
+
+@dataclass(frozen=True)
+class Rewards:
+    """The paper's Table I."""
+
+    goal: float = 10.0
+    wrong_box: float = -2.0
+    wall: float = -2.0
+    step: float = -0.01
+    opposite_turn: float = -0.05
+    distance_scale: float = 0.5  # times (previous - current) distance to the goal
+    first_visible: float = 0.1
+    explore_forward: float = 0.01
+    explore_turn: float = 0.005
+
+
+class GoalBoxEnv(BoxRoomEnv):
+    """One episode: a rectangular room, 1-3 boxes of distinct classes, one of them the goal.
+
+    Args:
+        scenario: ``one_box``, ``two_boxes`` or ``three_boxes``.
+        image_size: ``(width, height)`` of the observation.
+        max_episode_steps: time limit (``truncated``, outcome ``timeout``). Ours to choose: the
+            paper's 1024 reads as PPO's rollout length.
+        room_size: range of the room's sides in metres.
+        box_size: side of the (cubic) boxes.
+        reach_margin: a box is reached when the agent's centre is within ``agent radius + box
+            radius + reach_margin`` of the box's centre (more than a 0.15 m step beyond contact, so
+            a move is never blocked by a box before it is reached).
+        min_start_distance: the agent starts at least this far beyond reach of every box.
+        forward_step, turn_step: metres and degrees per action (MiniWorld's defaults).
+        domain_rand: MiniWorld's domain randomization.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(
+        self,
+        scenario: str = "three_boxes",
+        image_size: tuple[int, int] = (224, 224),
+        max_episode_steps: int = 400,
+        room_size: tuple[float, float] = (6.0, 10.0),
+        box_size: float = 0.8,
+        reach_margin: float = 0.2,
+        min_start_distance: float = 1.5,
+        forward_step: float = 0.15,
+        turn_step: float = 15.0,
+        domain_rand: bool = False,
+        rewards: Rewards = Rewards(),
+        render_mode: str | None = None,
+    ) -> None:
+        if scenario not in SCENARIOS:
+            raise ValueError(f"unknown scenario {scenario!r}; choose one of {', '.join(SCENARIOS)}")
+        self.scenario, self.num_boxes = scenario, SCENARIOS[scenario]
+        self.room_size, self.box_size, self.reach_margin = room_size, box_size, reach_margin
+        self.min_start_distance, self.forward_step, self.turn_step = min_start_distance, forward_step, turn_step
+        self.rewards = rewards
+        self.goal_index = 0
+        self.render_mode = render_mode
+        super().__init__(image_size=image_size, scene_sampler=self._sample_scene, domain_rand=domain_rand,
+                         max_episode_steps=max_episode_steps)  # fmt: skip
+        self.action_space = spaces.Discrete(len(ACTIONS))
+
+    # --- world -------------------------------------------------------------------------------
+    def _sample_scene(self, rng: np.random.Generator) -> SceneSpec:
+        classes = rng.permutation(len(CLASS_NAMES))[: self.num_boxes]
+        side = self.box_size
+        room = (float(rng.uniform(*self.room_size)), float(rng.uniform(*self.room_size)))
+        return SceneSpec(room=room, boxes=[BoxSpec(int(c), (side, side, side)) for c in classes])
+
+    def _place_agent(self, spec: SceneSpec) -> None:
+        for _ in range(200):
+            self.place_agent()
+            if all(self._gap(box) >= self.min_start_distance for box in self.boxes):
+                return
+            self.entities.remove(self.agent)
+        raise RuntimeError("could not place the agent away from the boxes; use a larger room_size")
+
+    def _gap(self, box) -> float:
+        """Distance beyond the reach threshold (negative once the box is reached)."""
+        return self._distance(box) - (self.agent.radius + box.radius + self.reach_margin)
+
+    def _distance(self, box) -> float:
+        return float(np.linalg.norm((self.agent.pos - box.pos)[[0, 2]]))
+
+    @property
+    def goal_box(self):
+        return self.boxes[self.goal_index]
+
+    # --- episode -----------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        obs, _ = super().reset(seed=seed, options=options)
+        self.goal_index = int(self.np_random.integers(len(self.boxes)))
+        self.last_action: int | None = None
+        self.goal_distance = self._distance(self.goal_box)
+        return obs, self._info(outcome=None)
+
+    def step(self, action: int):
+        action = int(action)
+        if action not in range(len(ACTIONS)):
+            raise ValueError(f"action must be 0 (left), 1 (right) or 2 (forward), got {action}")
+        self.step_count += 1
+        reward, outcome = self.rewards.step, None
+        if action == FORWARD:
+            if not self.move_agent(self.forward_step, 0.0):
+                outcome = "wall"  # boxes are reached before they can block a move
+        else:
+            self.turn_agent(self.turn_step if action == LEFT else -self.turn_step)
+            if self.last_action == OPPOSITE[action]:
+                reward += self.rewards.opposite_turn
+        distance = self._distance(self.goal_box)
+        reward += self.rewards.distance_scale * (self.goal_distance - distance)
+        self.goal_distance = distance
+        reached = [i for i, box in enumerate(self.boxes) if self._gap(box) <= 0]
+        if reached:
+            outcome = "goal" if self.goal_index in reached else "wrong_box"
+        if outcome is not None:
+            reward += {"goal": self.rewards.goal, "wrong_box": self.rewards.wrong_box, "wall": self.rewards.wall}[
+                outcome
+            ]
+        truncated = outcome is None and self.step_count >= self.max_episode_steps
+        if truncated:
+            outcome = "timeout"
+        self.last_action = action
+        return (
+            self.render_obs(),
+            float(reward),
+            outcome in ("goal", "wrong_box", "wall"),
+            truncated,
+            self._info(outcome),
+        )
+
+    def _info(self, outcome: str | None) -> dict:
+        width, height = self.obs_fb.width, self.obs_fb.height
+        return {
+            "goal": self.goal_box.class_id,
+            "goal_distance": self.goal_distance,
+            "outcome": outcome,
+            "is_success": outcome == "goal",
+            "boxes": [(b.class_id, *b.normalized_xyxy(width, height)) for b in visible_boxes(self)],
+        }
+
+    def render(self):
+        return self.render_obs()
+
+
+# --------------------------------------------------------------------------------------------
+# Box providers and the state wrapper
+# --------------------------------------------------------------------------------------------
+BoxProvider = Callable[[np.ndarray, dict], np.ndarray]
+"""``(image, info) -> (num_classes, 4)`` normalised ``x1 y1 x2 y2``, zeros where not detected."""
+
+
+class OracleBoxes:
+    """Exact visible-part boxes from the simulator, the largest per class, with optional noise.
+
+    Args:
+        noise_std: Gaussian noise on each coordinate (fraction of the image).
+        dropout: probability that a visible box is reported missing.
+        seed: seeds the noise.
+    """
+
+    def __init__(self, num_classes: int = len(CLASS_NAMES), noise_std: float = 0.0, dropout: float = 0.0, seed=None):
+        self.num_classes, self.noise_std, self.dropout = num_classes, noise_std, dropout
+        self.rng = np.random.default_rng(seed)
+
+    def __call__(self, image: np.ndarray, info: dict) -> np.ndarray:
+        state = np.zeros((self.num_classes, 4), np.float32)
+        best_area = np.zeros(self.num_classes)
+        for class_id, x1, y1, x2, y2 in info["boxes"]:
+            area = (x2 - x1) * (y2 - y1)
+            if area > best_area[class_id]:
+                best_area[class_id] = area
+                state[class_id] = (x1, y1, x2, y2)
+        for class_id in np.nonzero(best_area)[0]:
+            if self.dropout and self.rng.uniform() < self.dropout:
+                state[class_id] = 0.0
+            elif self.noise_std:
+                box = state[class_id] + self.rng.normal(0.0, self.noise_std, 4)
+                state[class_id] = np.clip(np.sort(box.reshape(2, 2), axis=0).reshape(-1)[[0, 2, 1, 3]], 0, 1)
+        return state
+
+
+class BoxStateWrapper(gym.Wrapper):
+    """Observations become the ``5n + a`` state; the visibility terms of Table I are paid here.
+
+    First visibility (+0.1) is paid once per episode, when the state first shows the goal. The
+    exploration bonuses (+0.01 forward, +0.005 turn) are paid when the agent acts on a state that
+    does not show the goal.
+    """
+
+    def __init__(self, env: GoalBoxEnv, provider: BoxProvider | None = None) -> None:
+        super().__init__(env)
+        self.provider = provider or OracleBoxes()
+        self.num_classes, self.num_actions = len(CLASS_NAMES), len(ACTIONS)
+        size = 5 * self.num_classes + self.num_actions
+        self.observation_space = spaces.Box(0.0, 1.0, (size,), np.float32)
+        self.rewards: Rewards = env.unwrapped.rewards
+
+    def _state(self, boxes: np.ndarray, action: int | None) -> np.ndarray:
+        goal = np.zeros(self.num_classes, np.float32)
+        goal[self.goal] = 1.0
+        last = np.zeros(self.num_actions, np.float32)
+        if action is not None:
+            last[action] = 1.0
+        return np.concatenate([boxes.reshape(-1), goal, last]).astype(np.float32)
+
+    def reset(self, **kwargs):
+        image, info = self.env.reset(**kwargs)
+        self.goal = info["goal"]
+        self.boxes = self.provider(image, info)
+        self.goal_visible = bool(self.boxes[self.goal].any())
+        self.seen_goal = self.goal_visible
+        info["goal_visible"] = self.goal_visible
+        return self._state(self.boxes, None), info
+
+    def step(self, action):
+        image, reward, terminated, truncated, info = self.env.step(action)
+        if not self.goal_visible:
+            reward += self.rewards.explore_forward if int(action) == FORWARD else self.rewards.explore_turn
+        self.boxes = self.provider(image, info)
+        self.goal_visible = bool(self.boxes[self.goal].any())
+        if self.goal_visible and not self.seen_goal:
+            reward += self.rewards.first_visible
+            self.seen_goal = True
+        info["goal_visible"] = self.goal_visible
+        return self._state(self.boxes, int(action)), float(reward), terminated, truncated, info
+
+
+def make_goal_env(scenario: str = "three_boxes", image_size: tuple[int, int] = (96, 96), **kwargs) -> gym.Env:
+    """The registered env: :class:`GoalBoxEnv` with the oracle state (see ``EdgeNav/*-v0``)."""
+    provider = kwargs.pop("provider", None)
+    return BoxStateWrapper(GoalBoxEnv(scenario=scenario, image_size=image_size, **kwargs), provider)
+
+
+def heading_to(env: GoalBoxEnv, box) -> float:
+    """Signed angle (radians) from the agent's heading to ``box``; positive means turn left."""
+    delta = box.pos - env.agent.pos
+    return math.atan2(-delta[2], delta[0]) - env.agent.dir
