@@ -100,6 +100,9 @@ class GoalBoxEnv(BoxRoomEnv):
         return SceneSpec(room=room, boxes=[BoxSpec(int(c), (side, side, side)) for c in classes])
 
     def _place_agent(self, spec: SceneSpec) -> None:
+        if spec.agent_pos is not None:  # a fixed scene (env.scene) places the agent itself
+            super()._place_agent(spec)
+            return
         for _ in range(200):
             self.place_agent()
             if all(self._gap(box) >= self.min_start_distance for box in self.boxes):
@@ -120,8 +123,10 @@ class GoalBoxEnv(BoxRoomEnv):
 
     # --- episode -----------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """``options={"goal": i}`` makes box ``i`` the goal (default: a random box)."""
         obs, _ = super().reset(seed=seed, options=options)
-        self.goal_index = int(self.np_random.integers(len(self.boxes)))
+        goal = (options or {}).get("goal")
+        self.goal_index = int(self.np_random.integers(len(self.boxes))) if goal is None else int(goal)
         self.last_action: int | None = None
         self.goal_distance = self._distance(self.goal_box)
         return obs, self._info(outcome=None)

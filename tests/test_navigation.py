@@ -1,0 +1,158 @@
+"""The goal-box env and the 5n+a state: each reward term in a constructed situation, on real MiniWorld."""
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from edgenavmamba.envs import BoxSpec, SceneSpec
+from edgenavmamba.envs.navigation import FORWARD, LEFT, RIGHT, BoxStateWrapper, GoalBoxEnv, Rewards
+
+ZERO = Rewards(**{name: 0.0 for name in Rewards.__dataclass_fields__})
+CUBE = (0.8, 0.8, 0.8)
+
+
+def only(**terms) -> Rewards:
+    """Table I with every term but ``terms`` set to zero, to read one term at a time."""
+    return Rewards(**{**ZERO.__dict__, **terms})
+
+
+@pytest.fixture(scope="module")
+def env():
+    env = GoalBoxEnv("three_boxes", image_size=(64, 64), room_size=(8.0, 8.0))
+    yield env
+    env.close()
+
+
+def arrange(env: GoalBoxEnv, rewards: Rewards, agent, yaw: float, boxes, goal: int = 0, wrapped: bool = False):
+    """Fixed scene: boxes ``[(class, (x, z)), ...]``, the agent at ``agent`` facing ``yaw``."""
+    env.rewards = rewards
+    env.scene = SceneSpec(room=(8.0, 8.0), boxes=[BoxSpec(c, CUBE, pos=p, yaw=0.0) for c, p in boxes],
+                          agent_pos=agent, agent_yaw=yaw)  # fmt: skip
+    target = BoxStateWrapper(env) if wrapped else env
+    if wrapped:
+        target.rewards = rewards
+    obs, info = target.reset(seed=0, options={"goal": goal})
+    return target, obs, info
+
+
+REACH = 0.4 + math.hypot(0.4, 0.4) + 0.2  # agent radius + box radius + margin
+
+
+def test_reaching_the_goal_pays_ten_and_succeeds(env) -> None:
+    _, _, _ = arrange(env, only(goal=10.0), (4.0 - REACH - 0.1, 4.0), 0.0, [(0, (4.0, 4.0)), (1, (1.0, 1.0))])
+    _, reward, terminated, truncated, info = env.step(FORWARD)
+    assert terminated and not truncated and info["outcome"] == "goal" and info["is_success"]
+    assert reward == pytest.approx(10.0)
+
+
+def test_reaching_another_box_costs_two_and_fails(env) -> None:
+    arrange(env, only(wrong_box=-2.0), (4.0 - REACH - 0.1, 4.0), 0.0, [(0, (1.0, 7.0)), (1, (4.0, 4.0))], goal=0)
+    _, reward, terminated, _, info = env.step(FORWARD)
+    assert terminated and info["outcome"] == "wrong_box" and not info["is_success"]
+    assert reward == pytest.approx(-2.0)
+
+
+def test_walking_into_a_wall_costs_two_and_ends(env) -> None:
+    arrange(env, only(wall=-2.0), (7.5, 4.0), 0.0, [(0, (2.0, 2.0))])  # 0.5 m from the wall at x = 8
+    _, reward, terminated, _, info = env.step(FORWARD)
+    assert terminated and info["outcome"] == "wall" and reward == pytest.approx(-2.0)
+
+
+def test_opposite_turns_cost_and_same_turns_do_not(env) -> None:
+    arrange(env, only(opposite_turn=-0.05), (2.0, 4.0), 0.0, [(0, (6.0, 4.0))])
+    assert env.step(LEFT)[1] == 0.0
+    assert env.step(RIGHT)[1] == pytest.approx(-0.05)
+    assert env.step(RIGHT)[1] == 0.0
+    assert env.step(LEFT)[1] == pytest.approx(-0.05)
+
+
+def test_per_step_penalty(env) -> None:
+    arrange(env, only(step=-0.01), (2.0, 4.0), 0.0, [(0, (6.0, 4.0))])
+    assert env.step(LEFT)[1] == pytest.approx(-0.01)
+
+
+def test_distance_shaping_rewards_approach_and_punishes_retreat(env) -> None:
+    arrange(env, only(distance_scale=0.5), (2.0, 4.0), 0.0, [(0, (6.0, 4.0))])
+    toward = env.step(FORWARD)[1]
+    assert toward == pytest.approx(0.5 * 0.15, rel=1e-6)
+    for _ in range(12):  # turn around: 12 x 15 degrees
+        env.step(LEFT)
+    assert env.step(FORWARD)[1] == pytest.approx(-0.5 * 0.15, rel=1e-3)
+
+
+def test_first_visibility_is_paid_once_per_episode(env) -> None:
+    # The goal is behind the agent; turning left 12 times brings it into view.
+    wrapper, _, info = arrange(env, only(first_visible=0.1), (2.0, 4.0), math.pi, [(0, (6.0, 4.0))], wrapped=True)
+    assert not info["goal_visible"]
+    paid, seen_at = [], None
+    for t in range(24):
+        _, reward, _, _, info = wrapper.step(LEFT)
+        paid.append(reward)
+        if info["goal_visible"] and seen_at is None:
+            seen_at = t
+    assert seen_at is not None, "the goal never came into view"
+    assert paid[seen_at] == pytest.approx(0.1)
+    assert sum(paid) == pytest.approx(0.1), "paid again after turning away and back"
+    wrapper.reset(seed=1, options={"goal": 0})  # a new episode pays again
+    assert wrapper.seen_goal is False
+
+
+def test_exploration_bonuses_while_the_goal_is_not_visible(env) -> None:
+    rewards = only(explore_forward=0.01, explore_turn=0.005)
+    wrapper, _, info = arrange(env, rewards, (4.0, 4.0), math.pi, [(0, (6.0, 4.0))], wrapped=True)
+    assert not info["goal_visible"]
+    assert wrapper.step(LEFT)[1] == pytest.approx(0.005)
+    assert wrapper.step(FORWARD)[1] == pytest.approx(0.01)
+    wrapper, _, info = arrange(env, rewards, (3.0, 4.0), 0.0, [(0, (6.0, 4.0))], wrapped=True)
+    assert info["goal_visible"]
+    assert wrapper.step(FORWARD)[1] == 0.0
+
+
+def test_state_layout_and_normalisation(env) -> None:
+    wrapper, state, _ = arrange(
+        env, Rewards(), (2.0, 4.0), 0.0, [(0, (6.0, 3.5)), (2, (6.0, 4.8))], goal=1, wrapped=True
+    )
+    assert state.shape == (18,) and state.dtype == np.float32
+    boxes, goal, last = state[:12].reshape(3, 4), state[12:15], state[15:]
+    assert ((boxes >= 0) & (boxes <= 1)).all()
+    assert boxes[0].any() and boxes[2].any() and not boxes[1].any()  # red and black in view, no blue box
+    assert (boxes[0, 2:] > boxes[0, :2]).all()
+    assert goal.tolist() == [0, 0, 1] and last.tolist() == [0, 0, 0]  # goal = box 1, the black one
+    state, *_ = wrapper.step(RIGHT)
+    assert state[15:].tolist() == [0, 1, 0]
+
+
+def test_two_envs_in_one_process_do_not_share_their_scenes() -> None:
+    a = GoalBoxEnv("one_box", image_size=(64, 64))
+    b = GoalBoxEnv("three_boxes", image_size=(64, 64), domain_rand=True)
+    try:
+        first, _ = a.reset(seed=1)
+        b.reset(seed=2)
+        b.render_obs()
+        again = a.render_obs()
+        np.testing.assert_array_equal(first, again)
+        assert not np.array_equal(again, b.render_obs())
+    finally:
+        a.close()
+        b.close()
+
+
+def test_the_agent_never_starts_within_reach(env) -> None:
+    env.scene, env.rewards = None, Rewards()
+    for seed in range(20):
+        env.reset(seed=seed)
+        assert all(env._gap(box) >= env.min_start_distance for box in env.boxes)
+
+
+@pytest.mark.parametrize("name", ["OneBox", "TwoBoxes", "ThreeBoxes"])
+def test_registered_envs_pass_gymnasiums_checker(name: str) -> None:
+    env = gym.make(f"edgenavmamba.envs:EdgeNav/{name}-v0", image_size=(48, 48))
+    try:
+        check_env(env.unwrapped, skip_render_check=True)
+        state, info = env.reset(seed=0)
+        assert state.shape == (18,) and len(info["boxes"]) <= {"OneBox": 1, "TwoBoxes": 2, "ThreeBoxes": 3}[name]
+    finally:
+        env.close()
