@@ -232,6 +232,63 @@ def _run_export(args: argparse.Namespace) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------------------------
+# navigate
+# --------------------------------------------------------------------------------------------
+SCENARIO_CHOICES = ("one_box", "two_boxes", "three_boxes")
+
+
+def _add_navigate_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("action", nargs="?", choices=["train"], help="train a policy instead of running one")
+    parser.add_argument("--scenario", choices=SCENARIO_CHOICES, default="three_boxes")
+    parser.add_argument("--policy", default=None, help="an SB3 policy .zip (default: runs/nav/SCENARIO/policy.zip)")
+    parser.add_argument("--detector", default="oracle", help="oracle, or onnx:PATH for an exported detector")
+    parser.add_argument("--episodes", type=int, default=200)
+    parser.add_argument("--seed", type=int, default=100_000, help="first episode seed (held out from training)")
+    parser.add_argument("--image-size", type=int, default=None, help="render size (default 96; 224 with a detector)")
+    parser.add_argument("--video", default=None, help="write a GIF of a successful episode here")
+    parser.add_argument("--json", action="store_true")
+    parser.add_argument("--config", default=None, help="train: a nav config (default nav/SCENARIO.yaml)")
+    parser.add_argument("--out", default=None, help="train: output folder (default runs/nav/SCENARIO)")
+    parser.add_argument("--total-timesteps", type=int, default=None, help="train: override the config")
+
+
+def _run_navigate(args: argparse.Namespace) -> int:
+    from edgenavmamba.navigation.config import load_nav_config
+
+    if args.action == "train":
+        from dataclasses import replace
+
+        from edgenavmamba.navigation.train import train_policy
+
+        config = load_nav_config(args.config or f"nav/{args.scenario}.yaml")
+        if args.total_timesteps is not None:
+            config = replace(config, total_timesteps=args.total_timesteps)
+        path = train_policy(config, args.out or f"runs/nav/{config.scenario}")
+        print(f"wrote {path}")
+        return 0
+    from edgenavmamba.envs.navigation import make_goal_env
+    from edgenavmamba.navigation.providers import make_provider
+    from edgenavmamba.navigation.rollout import run_episodes
+    from edgenavmamba.navigation.train import load_policy
+
+    policy = load_policy(args.policy or f"runs/nav/{args.scenario}/policy.zip")
+    size = args.image_size or (96 if args.detector == "oracle" else 224)
+    env = make_goal_env(args.scenario, image_size=(size, size), provider=make_provider(args.detector))
+    try:
+        result = run_episodes(policy, env, args.episodes, args.seed, args.video)
+    finally:
+        env.close()
+    result = {"scenario": args.scenario, "detector": args.detector, **result}
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        counts = ", ".join(f"{k} {v}" for k, v in result["outcomes"].items())
+        print(f"{args.scenario} with {args.detector}: success {result['success_rate']:.1%} over {args.episodes} "
+              f"episodes (seeds from {args.seed}), mean {result['mean_steps']:.1f} steps; {counts}")  # fmt: skip
+    return 0
+
+
 def predict_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="edgenav predict",
@@ -266,6 +323,7 @@ COMMANDS: dict[str, Command] = {
     "dataset": ("generate, preview and check YOLO-format detection data", _add_dataset_args, _run_dataset),
     "evaluate": ("mAP of a checkpoint or an ONNX export on a YOLO folder", _add_evaluate_args, _run_evaluate),
     "export": ("export a checkpoint to ONNX (parity-checked) or torch.export", _add_export_args, _run_export),
+    "navigate": ("run (or train) a PPO goal-navigation policy in MiniWorld", _add_navigate_args, _run_navigate),
 }
 
 

@@ -1,0 +1,1 @@
+"""Navigation policies: PPO training on the goal-box envs, evaluation episodes, box providers."""
