@@ -122,17 +122,13 @@ _worker: dict = {}
 
 
 def _init_worker(config: GenerateConfig, out: str) -> None:
-    import contextlib
-    import io
-
     from edgenavmamba.envs import BoxRoomEnv
 
-    with contextlib.redirect_stdout(io.StringIO()):  # MiniWorld prints its MSAA fallback
-        env = BoxRoomEnv(
-            image_size=(config.image_size, config.image_size),
-            scene_sampler=lambda rng: sample_scene(rng, config),
-            domain_rand=config.domain_rand,
-        )
+    env = BoxRoomEnv(
+        image_size=(config.image_size, config.image_size),
+        scene_sampler=lambda rng: sample_scene(rng, config),
+        domain_rand=config.domain_rand,
+    )
     _worker.update(env=env, config=config, out=Path(out), val=val_indices(config))
 
 

@@ -10,6 +10,8 @@ MiniWorld conventions: the floor is the x-z plane, y is up; an entity with yaw `
 
 from __future__ import annotations
 
+import contextlib
+import io
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -108,15 +110,16 @@ class BoxRoomEnv(MiniWorldEnv):
         self.scene_sampler = scene_sampler
         self.scene_spec: SceneSpec | None = None
         self.boxes: list[Box] = []
-        super().__init__(
-            max_episode_steps=max_episode_steps,
-            obs_width=image_size[0],
-            obs_height=image_size[1],
-            window_width=64,
-            window_height=64,
-            params=randomization_params(),
-            domain_rand=domain_rand,
-        )
+        with contextlib.redirect_stdout(io.StringIO()):  # MiniWorld prints its MSAA fallback
+            super().__init__(
+                max_episode_steps=max_episode_steps,
+                obs_width=image_size[0],
+                obs_height=image_size[1],
+                window_width=64,
+                window_height=64,
+                params=randomization_params(),
+                domain_rand=domain_rand,
+            )
 
     _compiled_for: BoxRoomEnv | None = None  # whose scene display list 1 holds now
 

@@ -1,0 +1,68 @@
+"""PPO training and evaluation episodes through `edgenav navigate`, at tiny sizes."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from edgenavmamba.cli import main
+
+TINY = """
+scenario: one_box
+seed: 0
+total_timesteps: 256
+n_envs: {n_envs}
+env: {{image_size: [32, 32], max_episode_steps: 30}}
+oracle: {{noise_std: 0.01, dropout: 0.05}}
+ppo: {{learning_rate: 3.0e-4, batch_size: 32, n_steps: 64, n_epochs: 2}}
+eval: {{episodes: 2, every_steps: 128, seed: 1000}}
+"""
+
+
+@pytest.fixture(scope="module")
+def policy(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("nav")
+    config = root / "tiny.yaml"
+    config.write_text(TINY.format(n_envs=2))
+    assert main(["navigate", "train", "--config", str(config), "--out", str(root / "run")]) == 0
+    return root / "run"
+
+
+def test_training_writes_policy_checkpoints_and_logs(policy: Path) -> None:
+    from stable_baselines3 import PPO
+
+    assert (policy / "policy.zip").exists() and list((policy / "checkpoints").glob("ppo_*_steps.zip"))
+    assert (policy / "logs" / "progress.csv").exists() and (policy / "eval" / "evaluations.npz").exists()
+    assert PPO.load(policy / "policy.zip").num_timesteps >= 256
+
+
+def test_training_resumes_from_the_latest_checkpoint(policy: Path, tmp_path: Path) -> None:
+    from stable_baselines3 import PPO
+
+    config = tmp_path / "more.yaml"
+    config.write_text(TINY.format(n_envs=1).replace("total_timesteps: 256", "total_timesteps: 384"))
+    assert main(["navigate", "train", "--config", str(config), "--out", str(policy)]) == 0
+    assert PPO.load(policy / "policy.zip").num_timesteps >= 384
+
+
+def test_navigate_reports_success_and_writes_a_gif(policy: Path, tmp_path: Path, capsys) -> None:
+    gif = tmp_path / "episode.gif"
+    args = ["navigate", "--scenario", "one_box", "--policy", str(policy / "policy.zip"), "--episodes", "3"]
+    assert main([*args, "--seed", "7", "--image-size", "32", "--video", str(gif), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert {"success_rate", "episodes", "mean_steps", "outcomes"} <= set(result)
+    assert result["episodes"] == 3 and sum(result["outcomes"].values()) == 3
+    assert gif.exists() and gif.read_bytes()[:6] in (b"GIF87a", b"GIF89a")
+    assert main([*args, "--seed", "7", "--image-size", "32", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out) == result  # fixed seeds: the same run
+
+
+def test_navigate_errors_are_one_line(tmp_path: Path, capsys) -> None:
+    assert main(["navigate", "--scenario", "one_box", "--policy", str(tmp_path / "none.zip")]) == 2
+    assert "no such policy" in capsys.readouterr().err
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("scenario: one_box\nppo: {learning_rat: 1}\n")
+    assert main(["navigate", "train", "--config", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "bad.yaml: ppo: unknown key(s) learning_rat" in err
+    assert main(["navigate", "--detector", "yolo", "--policy", str(tmp_path / "none.zip")]) == 2
