@@ -143,7 +143,36 @@ def dataset_table() -> str | None:
     return text + _provenance(record)
 
 
+def navigation_table() -> str | None:
+    record = _load("navigation")
+    if record is None:
+        return None
+    rows = [
+        [
+            r["scenario"].replace("_", " "),
+            r["detector"],
+            f"{r['timesteps']:,}",
+            "" if r["training_success_last_100"] is None else f"{100 * r['training_success_last_100']:.0f}%",
+            f"{100 * r['success_rate']:.1f}% ({r['episodes']})",
+            f"{r['mean_steps']:.1f}",
+            ", ".join(f"{k} {v}" for k, v in r["outcomes"].items()),
+        ]
+        for r in record["rows"]
+    ]
+    header = [
+        "scenario",
+        "boxes from",
+        "PPO timesteps",
+        "success, last 100 training episodes",
+        "success, held-out episodes",
+        "mean steps",
+        "outcomes",
+    ]
+    return _table(header, rows) + _provenance(record)
+
+
 TABLES: dict[str, Callable[[], str | None]] = {
+    "navigation": navigation_table,
     "models": models_table,
     "latency": latency_table,
     "scan": scan_table,

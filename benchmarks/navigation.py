@@ -1,0 +1,94 @@
+"""Navigation success per scenario: SB3's last-100-training-episodes rate, and held-out episodes.
+
+    python benchmarks/navigation.py --scenarios three_boxes     # policies from runs/nav/SCENARIO/
+
+Writes benchmarks/results/navigation.json and docs/success_rate.png (success against timesteps,
+like the paper's Fig. 8) from each run's SB3 progress.csv.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import time
+from pathlib import Path
+
+from edgenavmamba.envs.navigation import make_goal_env
+from edgenavmamba.measure import write_results
+from edgenavmamba.navigation.providers import make_provider
+from edgenavmamba.navigation.rollout import run_episodes
+from edgenavmamba.navigation.train import load_policy
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "benchmarks" / "results"
+
+
+def training_curve(run: Path) -> list[tuple[int, float]]:
+    rows = csv.DictReader((run / "logs" / "progress.csv").open())
+    return [
+        (int(float(r["time/total_timesteps"])), float(r["rollout/success_rate"]))
+        for r in rows
+        if r.get("rollout/success_rate")
+    ]
+
+
+def plot(curves: dict[str, list[tuple[int, float]]], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5), dpi=120)
+    for scenario, curve in curves.items():
+        ax.plot([t for t, _ in curve], [100 * s for _, s in curve], label=scenario.replace("_", " "))
+    ax.set_xlabel("timesteps")
+    ax.set_ylabel("success rate, last 100 episodes (%)")
+    ax.set_ylim(0, 100)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenarios", nargs="+", default=["one_box", "two_boxes", "three_boxes"])
+    parser.add_argument("--runs", type=Path, default=ROOT / "runs" / "nav")
+    parser.add_argument("--detectors", nargs="+", default=["oracle"], help="oracle and/or onnx:PATH")
+    parser.add_argument("--episodes", type=int, default=200)
+    parser.add_argument("--seed", type=int, default=100_000)
+    parser.add_argument("--video", type=Path, default=ROOT / "docs" / "three_boxes.gif")
+    parser.add_argument("--out", type=Path, default=RESULTS / "navigation.json")
+    args = parser.parse_args()
+    rows, curves = [], {}
+    for scenario in args.scenarios:
+        run = args.runs / scenario
+        curve = training_curve(run)
+        curves[scenario] = curve
+        policy = load_policy(run / "policy.zip")
+        for detector in args.detectors:
+            size = 96 if detector == "oracle" else 224
+            env = make_goal_env(scenario, image_size=(size, size), provider=make_provider(detector))
+            video = args.video if scenario == "three_boxes" and detector == args.detectors[0] else None
+            start = time.perf_counter()
+            result = run_episodes(policy, env, args.episodes, args.seed, video)
+            env.close()
+            rows.append(
+                {
+                    "scenario": scenario,
+                    "detector": detector,
+                    "timesteps": policy.num_timesteps,
+                    "training_success_last_100": curve[-1][1] if curve else None,
+                    "eval_wall_s": time.perf_counter() - start,
+                    **result,
+                }
+            )
+            print(f"{scenario} / {detector}: {result['success_rate']:.1%} over {args.episodes} episodes")
+    plot(curves, ROOT / "docs" / "success_rate.png")
+    write_results(args.out, {"benchmark": "navigation", "rows": rows})
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
