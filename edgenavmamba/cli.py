@@ -241,7 +241,11 @@ SCENARIO_CHOICES = ("one_box", "two_boxes", "three_boxes")
 def _add_navigate_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("action", nargs="?", choices=["train"], help="train a policy instead of running one")
     parser.add_argument("--scenario", choices=SCENARIO_CHOICES, default="three_boxes")
-    parser.add_argument("--policy", default=None, help="an SB3 policy .zip (default: runs/nav/SCENARIO/policy.zip)")
+    parser.add_argument(
+        "--policy",
+        default=None,
+        help="an SB3 policy .zip (default: runs/nav/SCENARIO/policy.zip, else the shipped one)",
+    )
     parser.add_argument("--detector", default="oracle", help="oracle, or onnx:PATH for an exported detector")
     parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument("--seed", type=int, default=100_000, help="first episode seed (held out from training)")
@@ -251,6 +255,15 @@ def _add_navigate_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", default=None, help="train: a nav config (default nav/SCENARIO.yaml)")
     parser.add_argument("--out", default=None, help="train: output folder (default runs/nav/SCENARIO)")
     parser.add_argument("--total-timesteps", type=int, default=None, help="train: override the config")
+
+
+WEIGHTS_DIR = Path(__file__).parent / "weights"
+
+
+def default_policy(scenario: str) -> Path:
+    """This directory's ``runs/nav/SCENARIO/policy.zip`` if there is one, else the shipped policy."""
+    local = Path("runs/nav") / scenario / "policy.zip"
+    return local if local.exists() else WEIGHTS_DIR / f"ppo_{scenario}.zip"
 
 
 def _run_navigate(args: argparse.Namespace) -> int:
@@ -272,7 +285,7 @@ def _run_navigate(args: argparse.Namespace) -> int:
     from edgenavmamba.navigation.rollout import run_episodes
     from edgenavmamba.navigation.train import load_policy
 
-    policy = load_policy(args.policy or f"runs/nav/{args.scenario}/policy.zip")
+    policy = load_policy(args.policy or default_policy(args.scenario))
     size = args.image_size or (96 if args.detector == "oracle" else 224)
     env = make_goal_env(args.scenario, image_size=(size, size), provider=make_provider(args.detector))
     try:
