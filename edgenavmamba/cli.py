@@ -255,6 +255,7 @@ def _add_navigate_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", default=None, help="train: a nav config (default nav/SCENARIO.yaml)")
     parser.add_argument("--out", default=None, help="train: output folder (default runs/nav/SCENARIO)")
     parser.add_argument("--total-timesteps", type=int, default=None, help="train: override the config")
+    parser.add_argument("--export-onnx", default=None, help="write the policy's action logits as ONNX here")
 
 
 WEIGHTS_DIR = Path(__file__).parent / "weights"
@@ -286,6 +287,11 @@ def _run_navigate(args: argparse.Namespace) -> int:
     from edgenavmamba.navigation.train import load_policy
 
     policy = load_policy(args.policy or default_policy(args.scenario))
+    if args.export_onnx:
+        from edgenavmamba.navigation.train import export_policy_onnx
+
+        print(f"wrote {export_policy_onnx(policy, args.export_onnx)}")
+        return 0
     size = args.image_size or (96 if args.detector == "oracle" else 224)
     env = make_goal_env(args.scenario, image_size=(size, size), provider=make_provider(args.detector))
     try:

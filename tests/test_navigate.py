@@ -66,3 +66,18 @@ def test_navigate_errors_are_one_line(tmp_path: Path, capsys) -> None:
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "bad.yaml: ppo: unknown key(s) learning_rat" in err
     assert main(["navigate", "--detector", "yolo", "--policy", str(tmp_path / "none.zip")]) == 2
+
+
+def test_policy_onnx_export_matches_predict(policy: Path, tmp_path: Path) -> None:
+    import numpy as np
+    import onnxruntime as ort
+    from stable_baselines3 import PPO
+
+    out = tmp_path / "policy.onnx"
+    assert main(["navigate", "--policy", str(policy / "policy.zip"), "--export-onnx", str(out)]) == 0
+    model = PPO.load(policy / "policy.zip", device="cpu")
+    session = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    states = np.random.default_rng(0).uniform(0, 1, (20, 18)).astype(np.float32)
+    for state in states:
+        logits = session.run(None, {"state": state[None]})[0]
+        assert int(logits.argmax()) == int(model.predict(state, deterministic=True)[0])

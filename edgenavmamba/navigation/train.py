@@ -98,3 +98,30 @@ def load_policy(path: str | Path):
         return PPO.load(path, device="cpu")
     except Exception as error:  # SB3 raises many kinds for a bad zip
         raise EdgeNavError(f"{path}: not a readable SB3 PPO policy ({type(error).__name__})") from error
+
+
+def export_policy_onnx(model, path: str | Path) -> Path:
+    """The policy's action logits (features -> actor MLP -> action net) as ONNX, input ``state``.
+
+    SB3's documented ONNX recipe fails on current torch's default exporter; this path exports
+    cleanly and its argmax equals ``model.predict(state, deterministic=True)``.
+    """
+    import torch
+
+    policy = model.policy.to("cpu").eval()
+
+    class ActionLogits(torch.nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.policy = policy
+
+        def forward(self, state: torch.Tensor) -> torch.Tensor:
+            features = self.policy.extract_features(state, self.policy.pi_features_extractor)
+            return self.policy.action_net(self.policy.mlp_extractor.forward_actor(features))
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    example = torch.zeros(1, *model.observation_space.shape)
+    torch.onnx.export(ActionLogits(), (example,), path, input_names=["state"], output_names=["action_logits"],
+                      dynamo=False, opset_version=17)  # fmt: skip
+    return path
