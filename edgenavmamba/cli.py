@@ -246,7 +246,7 @@ def _add_navigate_args(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="an SB3 policy .zip (default: runs/nav/SCENARIO/policy.zip, else the shipped one)",
     )
-    parser.add_argument("--detector", default="oracle", help="oracle, or onnx:PATH for an exported detector")
+    parser.add_argument("--detector", default="oracle", help="oracle, onnx:PATH (exported detector) or ckpt:PATH")
     parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument("--seed", type=int, default=100_000, help="first episode seed (held out from training)")
     parser.add_argument("--image-size", type=int, default=None, help="render size (default 96; 224 with a detector)")

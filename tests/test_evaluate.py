@@ -128,3 +128,23 @@ def test_predict_bad_sources_are_clear_errors(trained, tmp_path: Path, capsys) -
         main(["predict", "--weights", str(onnx), "--source", str(tmp_path / "imgs"), "--out", str(tmp_path / "o")]) == 2
     )
     assert "a.png: corrupt or unreadable image" in capsys.readouterr().err
+
+
+def test_detector_box_providers_agree_between_onnx_and_checkpoint(trained) -> None:
+    import numpy as np
+
+    from edgenavmamba.data.yolo import read_image
+    from edgenavmamba.navigation.providers import CheckpointBoxes, OnnxBoxes, make_provider
+
+    ckpt, onnx, data = trained
+    from_onnx, from_ckpt = OnnxBoxes(onnx), CheckpointBoxes(ckpt, image_size=SIZE)
+    found = 0
+    for path in sorted((data / "images" / "val").glob("*.png")):
+        image = read_image(path)
+        a, b = from_onnx(image, {}), from_ckpt(image, {})
+        assert a.shape == (3, 4) and ((a >= 0) & (a <= 1)).all()
+        np.testing.assert_allclose(a, b, atol=1e-4)
+        found += int(a.any())
+    assert found > 0
+    with pytest.raises(Exception, match="unknown detector"):
+        make_provider("yolo:x")

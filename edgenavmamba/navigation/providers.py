@@ -46,25 +46,55 @@ class OnnxBoxes:
             image = cv2.resize(image, self.size, interpolation=cv2.INTER_AREA)
         x = ((image.astype(np.float32) / 255 - self.mean) / self.std).transpose(2, 0, 1)[None]
         predictions = self.session.run(None, {"images": np.ascontiguousarray(x)})[0][0]
-        obj = 1 / (1 + np.exp(-predictions[:, 4]))
-        logits = predictions[:, 5:]
-        probs = np.exp(logits - logits.max(1, keepdims=True))
-        probs /= probs.sum(1, keepdims=True)
-        state = np.zeros((self.num_classes, 4), np.float32)
-        for class_id in range(self.num_classes):
-            scores = obj * probs[:, class_id] * (probs.argmax(1) == class_id)
-            best = int(scores.argmax())
-            if scores[best] >= self.conf:
-                state[class_id] = np.clip(predictions[best, :4], 0.0, 1.0)
-        return state
+        return best_box_per_class(predictions, self.num_classes, self.conf)
+
+
+def best_box_per_class(predictions: np.ndarray, num_classes: int, conf_threshold: float) -> np.ndarray:
+    """``(cells, 4 + 1 + classes)`` predictions -> ``(classes, 4)``: per class its best-scoring
+    box above the threshold (score = sigmoid(obj) * class probability), zeros where none."""
+    obj = 1 / (1 + np.exp(-predictions[:, 4]))
+    logits = predictions[:, 5:]
+    probs = np.exp(logits - logits.max(1, keepdims=True))
+    probs /= probs.sum(1, keepdims=True)
+    state = np.zeros((num_classes, 4), np.float32)
+    for class_id in range(num_classes):
+        scores = obj * probs[:, class_id] * (probs.argmax(1) == class_id)
+        best = int(scores.argmax())
+        if scores[best] >= conf_threshold:
+            state[class_id] = np.clip(predictions[best, :4], 0.0, 1.0)
+    return state
+
+
+class CheckpointBoxes:
+    """A detector checkpoint from ``edgenav fit`` in torch: the same decoding as :class:`OnnxBoxes`."""
+
+    def __init__(self, path: str | Path, image_size: int = 224, conf_threshold: float = 0.25) -> None:
+        from edgenavmamba.training.module import load_detector_checkpoint
+
+        self.module = load_detector_checkpoint(path)
+        self.size, self.conf = image_size, conf_threshold
+
+    def __call__(self, image: np.ndarray, info: dict) -> np.ndarray:
+        import cv2
+        import torch
+
+        from edgenavmamba.data.datamodule import to_model_input
+
+        if image.shape[:2] != (self.size, self.size):
+            image = cv2.resize(image, (self.size, self.size), interpolation=cv2.INTER_AREA)
+        with torch.no_grad():
+            predictions = self.module.model(to_model_input(image)[None])[0].numpy()
+        return best_box_per_class(predictions, len(self.module.class_names), self.conf)
 
 
 def make_provider(spec: str, noise_std: float = 0.0, dropout: float = 0.0):
-    """``oracle`` or ``onnx:PATH``."""
+    """``oracle``, ``onnx:PATH`` or ``ckpt:PATH``."""
     from edgenavmamba.envs.navigation import OracleBoxes
 
     if spec == "oracle":
         return OracleBoxes(noise_std=noise_std, dropout=dropout)
     if spec.startswith("onnx:"):
         return OnnxBoxes(spec[5:])
-    raise EdgeNavError(f"unknown detector {spec!r}; use oracle or onnx:PATH (an ONNX file from edgenav export)")
+    if spec.startswith("ckpt:"):
+        return CheckpointBoxes(spec[5:])
+    raise EdgeNavError(f"unknown detector {spec!r}; use oracle, onnx:PATH (from edgenav export) or ckpt:PATH")
