@@ -70,10 +70,14 @@ def main() -> None:
         for detector in args.detectors:
             size = 96 if detector == "oracle" else 224
             env = make_goal_env(scenario, image_size=(size, size), provider=make_provider(detector))
-            video = args.video if scenario == "three_boxes" and detector == args.detectors[0] else None
             start = time.perf_counter()
-            result = run_episodes(policy, env, args.episodes, args.seed, video)
+            result = run_episodes(policy, env, args.episodes, args.seed)
             env.close()
+            if scenario == "three_boxes" and detector == args.detectors[0]:
+                # The GIF at 224 px, for people to look at: the first success of the first episodes.
+                env = make_goal_env(scenario, image_size=(224, 224), provider=make_provider(detector))
+                run_episodes(policy, env, 10, args.seed, args.video, progress=False)
+                env.close()
             rows.append(
                 {
                     "scenario": scenario,

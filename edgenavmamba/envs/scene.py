@@ -115,8 +115,8 @@ class BoxRoomEnv(MiniWorldEnv):
                 max_episode_steps=max_episode_steps,
                 obs_width=image_size[0],
                 obs_height=image_size[1],
-                window_width=64,
-                window_height=64,
+                window_width=256,  # the top view (videos); MiniWorld's 800x600 costs memory per env
+                window_height=256,
                 params=randomization_params(),
                 domain_rand=domain_rand,
             )
