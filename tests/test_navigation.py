@@ -145,6 +145,13 @@ def test_the_agent_never_starts_within_reach(env) -> None:
     for seed in range(20):
         env.reset(seed=seed)
         assert all(env._gap(box) >= env.min_start_distance for box in env.boxes)
+    crowded = GoalBoxEnv("three_boxes", image_size=(32, 32), room_size=(4.0, 4.0), min_start_distance=5.0)
+    try:
+        for seed in range(20):  # no pose is 5 m clear in a 4 m room: the freest one, never within reach
+            crowded.reset(seed=seed)
+            assert all(crowded._gap(box) > 0 for box in crowded.boxes)
+    finally:
+        crowded.close()
 
 
 @pytest.mark.parametrize("name", ["OneBox", "TwoBoxes", "ThreeBoxes"])

@@ -58,7 +58,8 @@ class GoalBoxEnv(BoxRoomEnv):
         reach_margin: a box is reached when the agent's centre is within ``agent radius + box
             radius + reach_margin`` of the box's centre (more than a 0.15 m step beyond contact, so
             a move is never blocked by a box before it is reached).
-        min_start_distance: the agent starts at least this far beyond reach of every box.
+        min_start_distance: the agent starts this far beyond reach of every box when the room allows
+            (else at the freest of 200 random poses); never within reach.
         forward_step, turn_step: metres and degrees per action (MiniWorld's defaults).
         domain_rand: MiniWorld's domain randomization.
     """
@@ -73,7 +74,7 @@ class GoalBoxEnv(BoxRoomEnv):
         room_size: tuple[float, float] = (6.0, 10.0),
         box_size: float = 0.8,
         reach_margin: float = 0.2,
-        min_start_distance: float = 1.5,
+        min_start_distance: float = 1.0,
         forward_step: float = 0.15,
         turn_step: float = 15.0,
         domain_rand: bool = False,
@@ -103,12 +104,19 @@ class GoalBoxEnv(BoxRoomEnv):
         if spec.agent_pos is not None:  # a fixed scene (env.scene) places the agent itself
             super()._place_agent(spec)
             return
+        best_pos, best_dir, best_gap = None, None, -math.inf
         for _ in range(200):
             self.place_agent()
-            if all(self._gap(box) >= self.min_start_distance for box in self.boxes):
+            gap = min(self._gap(box) for box in self.boxes)
+            if gap >= self.min_start_distance:
                 return
+            if gap > best_gap:
+                best_pos, best_dir, best_gap = self.agent.pos.copy(), self.agent.dir, gap
             self.entities.remove(self.agent)
-        raise RuntimeError("could not place the agent away from the boxes; use a larger room_size")
+        if best_gap <= 0:
+            raise RuntimeError("could not place the agent out of reach of every box; use a larger room_size")
+        # A crowded room: the freest pose found, still out of reach of every box.
+        self.place_agent(pos=best_pos, dir=best_dir)
 
     def _gap(self, box) -> float:
         """Distance beyond the reach threshold (negative once the box is reached)."""
