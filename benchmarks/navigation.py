@@ -9,7 +9,6 @@ like the paper's Fig. 8) from each run's SB3 progress.csv.
 from __future__ import annotations
 
 import argparse
-import csv
 import time
 from pathlib import Path
 
@@ -24,12 +23,16 @@ RESULTS = ROOT / "benchmarks" / "results"
 
 
 def training_curve(run: Path) -> list[tuple[int, float]]:
-    rows = csv.DictReader((run / "logs" / "progress.csv").open())
-    return [
-        (int(float(r["time/total_timesteps"])), float(r["rollout/success_rate"]))
-        for r in rows
-        if r.get("rollout/success_rate")
-    ]
+    """SB3's rollout/success_rate against timesteps, from every TensorBoard log of the run (resumes too)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    points: dict[int, float] = {}
+    for events in sorted((run / "logs").rglob("events.out.tfevents.*")):
+        accumulator = EventAccumulator(str(events))
+        accumulator.Reload()
+        if "rollout/success_rate" in accumulator.Tags()["scalars"]:
+            points.update({e.step: e.value for e in accumulator.Scalars("rollout/success_rate")})
+    return sorted(points.items())
 
 
 def plot(curves: dict[str, list[tuple[int, float]]], out: Path) -> None:

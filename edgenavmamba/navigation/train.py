@@ -56,7 +56,9 @@ def train_policy(config: NavTrainConfig, out: str | Path, progress: bool = True)
         model = PPO.load(checkpoints[-1], env=env, device="cpu")
     else:
         model = PPO("MlpPolicy", env, seed=config.seed, device="cpu", verbose=0, **config.ppo.__dict__)
-    model.set_logger(configure(str(out / "logs"), ["csv", "tensorboard"]))
+    # A resumed run logs beside the first (SB3's CSV writer would overwrite progress.csv).
+    logs = out / "logs" if not checkpoints else out / "logs" / f"resumed_at_{model.num_timesteps}"
+    model.set_logger(configure(str(logs), ["csv", "tensorboard"]))
     every = max(config.eval.every_steps // config.n_envs, 1)
     callbacks = CallbackList(
         [
