@@ -81,3 +81,12 @@ def test_policy_onnx_export_matches_predict(policy: Path, tmp_path: Path) -> Non
     for state in states:
         logits = session.run(None, {"state": state[None]})[0]
         assert int(logits.argmax()) == int(model.predict(state, deterministic=True)[0])
+
+
+def test_the_shipped_three_box_policy_runs_from_any_directory(tmp_path: Path, monkeypatch, capsys) -> None:
+    from edgenavmamba.cli import default_policy
+
+    monkeypatch.chdir(tmp_path)
+    assert default_policy("three_boxes").is_file(), "the package ships ppo_three_boxes.zip"
+    assert main(["navigate", "--scenario", "three_boxes", "--episodes", "2", "--image-size", "48", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["episodes"] == 2
