@@ -275,9 +275,3 @@ def make_goal_env(scenario: str = "three_boxes", image_size: tuple[int, int] = (
     """The registered env: :class:`GoalBoxEnv` with the oracle state (see ``EdgeNav/*-v0``)."""
     provider = kwargs.pop("provider", None)
     return BoxStateWrapper(GoalBoxEnv(scenario=scenario, image_size=image_size, **kwargs), provider)
-
-
-def heading_to(env: GoalBoxEnv, box) -> float:
-    """Signed angle (radians) from the agent's heading to ``box``; positive means turn left."""
-    delta = box.pos - env.agent.pos
-    return math.atan2(-delta[2], delta[0]) - env.agent.dir

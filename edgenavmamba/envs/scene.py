@@ -174,12 +174,6 @@ class BoxRoomEnv(MiniWorldEnv):
         inside_x = room.min_x + margin <= pos[0] <= room.max_x - margin
         return inside_x and room.min_z + margin <= pos[2] <= room.max_z - margin
 
-    def box_corners(self, box: Box) -> np.ndarray:
-        """The 8 corners of ``box`` in world coordinates, ``(8, 3)``."""
-        sx, sy, sz = box.size
-        local = np.array([[x, y, z] for x in (-sx / 2, sx / 2) for y in (0.0, sy) for z in (-sz / 2, sz / 2)])
-        return box_to_world(local, box)
-
 
 def box_to_world(points: np.ndarray, box: Box) -> np.ndarray:
     """Box-local points to world coordinates (MiniWorld's ``glRotatef(yaw, 0, 1, 0)`` then translate)."""

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import torch
 from torch import Tensor
 from torchvision.ops import batched_nms
 
@@ -31,11 +30,3 @@ def decode_detections(
         keep = batched_nms(boxes_i, scores_i, labels_i, nms_iou)[:max_detections]
         results.append({"boxes": boxes_i[keep], "scores": scores_i[keep], "labels": labels_i[keep]})
     return results
-
-
-def empty_detections(device: torch.device | None = None) -> dict[str, Tensor]:
-    return {
-        "boxes": torch.zeros(0, 4, device=device),
-        "scores": torch.zeros(0, device=device),
-        "labels": torch.zeros(0, dtype=torch.long, device=device),
-    }
