@@ -130,9 +130,15 @@ class LiteSS2D(nn.Module):
             delta, B, C = (torch.stack(parts, dim=1) for parts in zip(*projections, strict=True))
         A = torch.stack([core.A for core in self.cores])
         D = torch.stack([core.D for core in self.cores])
-        y = selective_scan_2d(
-            tokens, delta, A, B, C, D, height, width, backend=self.scan_backend, chunk_size=self.scan_chunk_size
-        )
+        # The recurrence runs in float32 even under bf16 autocast: low-precision decays compound.
+        with torch.autocast(tokens.device.type, enabled=False):
+            y = selective_scan_2d(
+                *(t.float() for t in (tokens, delta, A, B, C, D)),
+                height,
+                width,
+                backend=self.scan_backend,
+                chunk_size=self.scan_chunk_size,
+            )
         y = self.out_proj(self.out_norm(y.transpose(1, 2)))
         return y.transpose(1, 2).reshape(batch, dim, height, width)
 

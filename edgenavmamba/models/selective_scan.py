@@ -124,25 +124,87 @@ def _chunked_core(decay: Tensor, drive: Tensor, C: Tensor) -> Tensor:
 
     Returns:
         ``y`` without the D term, ``(chunk, groups, num_chunks, batch, dim)``.
+
+    When gradients are needed (training) a hand-written backward runs instead of autograd's: it is
+    one more scan, backwards in time, where autograd would replay every unrolled step.
+    """
+    if torch.is_grad_enabled() and not torch.compiler.is_compiling() and not torch.compiler.is_exporting():
+        return _ChunkedScan.apply(decay, drive, C)
+    return _read_out(_chunked_states(decay, drive), C)
+
+
+def _read_out(states: Tensor, C: Tensor) -> Tensor:
+    """``y = sum_n C[n] * h[n]``."""
+    if states.shape[-1] == 1:
+        return states.squeeze(-1) * C
+    return (states * C.unsqueeze(-2)).sum(-1)
+
+
+def _chunked_states(decay: Tensor, drive: Tensor, inplace: bool = False) -> Tensor:
+    """Every state ``h_t = decay_t * h_{t-1} + drive_t`` (from ``h = 0``), in the chunk layout.
+
+    ``inplace`` writes into preallocated buffers (eager, no autograd); big temporaries dominate
+    the CPU time otherwise. The functional form is for autograd and export.
     """
     decays, drives = decay.split(1, dim=0), drive.split(1, dim=0)
-    Cs = C.unsqueeze(-2).split(1, dim=0)
 
     # 1. Each chunk's end state from a zero start, and its total decay.
     end, chunk_decay = drives[0], decays[0]
+    if inplace:
+        end, chunk_decay = end.clone(), chunk_decay.clone()
     for a, b in zip(decays[1:], drives[1:], strict=True):
-        end = a * end + b
-        chunk_decay = chunk_decay * a
+        if inplace:
+            end.mul_(a).add_(b)
+            chunk_decay.mul_(a)
+        else:
+            end = a * end + b
+            chunk_decay = chunk_decay * a
     # 2. The true state entering each chunk.
-    entering = _shift_chunks(_carry_across_chunks(end, chunk_decay), 1, 0.0)
-    # 3. Re-run each chunk from it and read the outputs out.
-    h = entering
-    ys = []
-    for a, b, c in zip(decays, drives, Cs, strict=True):
+    h = _shift_chunks(_carry_across_chunks(end, chunk_decay), 1, 0.0)
+    # 3. Re-run each chunk from it.
+    if inplace:
+        states = torch.empty_like(drive)
+        for k, (a, b) in enumerate(zip(decays, drives, strict=True)):
+            h = torch.addcmul(b, a, h, out=states[k : k + 1])
+        return states
+    states = []
+    for a, b in zip(decays, drives, strict=True):
         h = a * h + b
-        ys.append(h * c)
-    y = torch.cat(ys, dim=0)
-    return y.squeeze(-1) if y.shape[-1] == 1 else y.sum(-1)
+        states.append(h)
+    return torch.cat(states, dim=0)
+
+
+def _previous_position(x: Tensor) -> Tensor:
+    """``x`` one sequence position later (position ``j * chunk + k`` takes ``x`` at the one before; zero first)."""
+    last_of_previous_chunk = _shift_chunks(x[-1:], 1, 0.0)
+    return torch.cat([last_of_previous_chunk, x[:-1]], dim=0)
+
+
+def _reverse_time(x: Tensor) -> Tensor:
+    return x.flip(0, 2)
+
+
+class _ChunkedScan(torch.autograd.Function):
+    """The chunked scan with its adjoint: ``g_t = dL/dh_t = C_t dy_t + decay_{t+1} g_{t+1}``, then
+    ``dL/ddrive_t = g_t``, ``dL/ddecay_t = g_t h_{t-1}`` and ``dL/dC_t = sum_d dy_t h_t``."""
+
+    @staticmethod
+    def forward(ctx, decay: Tensor, drive: Tensor, C: Tensor) -> Tensor:
+        states = _chunked_states(decay, drive, inplace=True)
+        ctx.save_for_backward(decay, C, states)
+        return _read_out(states, C)
+
+    @staticmethod
+    def backward(ctx, grad_y: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        decay, C, states = ctx.saved_tensors
+        grad_y = grad_y.unsqueeze(-1)  # (..., dim, 1)
+        direct = grad_y * C.unsqueeze(-2)  # dL/dh_t through y_t alone
+        # Backwards in time the recurrence is a forward scan whose decay at t is decay_{t+1}.
+        next_decay = _previous_position(_reverse_time(decay))
+        grad_states = _reverse_time(_chunked_states(next_decay, _reverse_time(direct), inplace=True))
+        grad_decay = grad_states * _previous_position(states)
+        grad_C = (grad_y * states).sum(-2)
+        return grad_decay, grad_states, grad_C
 
 
 def _shift_chunks(x: Tensor, shift: int, fill: float) -> Tensor:

@@ -66,7 +66,7 @@ class DetectorModule(pl.LightningModule):
         return self.model(images)
 
     def detection_loss(self, predictions: Tensor, targets: list[dict[str, Tensor]], images: Tensor) -> dict:
-        return self.criterion(predictions, targets, (images.shape[-2], images.shape[-1]))
+        return self.criterion(predictions.float(), targets, (images.shape[-2], images.shape[-1]))
 
     def training_step(self, batch: tuple[Tensor, list[dict[str, Tensor]]], batch_idx: int) -> Tensor:
         images, targets = batch
@@ -76,7 +76,7 @@ class DetectorModule(pl.LightningModule):
 
     def validation_step(self, batch: tuple[Tensor, list[dict[str, Tensor]]], batch_idx: int) -> None:
         images, targets = batch
-        predictions = self.model(images)
+        predictions = self.model(images).float()  # bf16-mixed: decode and score in float32
         losses = self.detection_loss(predictions, targets, images)
         self.log("val/loss", losses["loss"], batch_size=len(images), prog_bar=True, sync_dist=True)
         detections = decode_detections(predictions, self.hparams.eval_conf_threshold, self.hparams.nms_iou)
@@ -194,10 +194,10 @@ class DistillationModule(DetectorModule):
         images, targets = batch
         image_size = (images.shape[-2], images.shape[-1])
         features = self.model.forward_features(images)
-        predictions = self.model.forward_head(features, image_size)
+        predictions = self.model.forward_head(features, image_size).float()
         with torch.no_grad():
             teacher_features = self.teacher.forward_features(images)
-            teacher_predictions = self.teacher.forward_head(teacher_features, image_size)
+            teacher_predictions = self.teacher.forward_head(teacher_features, image_size).float()
         losses = self.detection_loss(predictions, targets, images)
         weights = teacher_predictions[..., 4].sigmoid()
         kd = kd_logit_loss(predictions[..., 5:], teacher_predictions[..., 5:], self.hparams.temperature, weights)
