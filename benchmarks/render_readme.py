@@ -171,7 +171,73 @@ def navigation_table() -> str | None:
     return _table(header, rows) + _provenance(record)
 
 
+def _ap(row: dict, name: str) -> str:
+    ap = row["per_class"].get(name)
+    return "" if ap is None else f"{ap['ap50']:.3f} / {ap['ap50_95']:.3f}"
+
+
+def detection_table() -> str | None:
+    """Issue 4's table: teacher, KD student and student without KD."""
+    record = _load("ablations")
+    if record is None:
+        return None
+    wanted = ("teacher", "student", "student_no_kd")
+    rows = [r for name in wanted for r in record["rows"] if r["name"] == name]
+    if not rows:
+        return None
+    classes = sorted({c for r in rows for c in r["per_class"]}, key=["red", "blue", "black"].index)
+    body = []
+    for r in rows:
+        minutes = "" if r["train_seconds"] is None else f"{r['train_seconds'] / 60:.0f}"
+        body.append(
+            [
+                f"{r['name']} (`{r['variant']}`)",
+                f"{r['params']:,}",
+                f"{r['size_mb']:.2f}",
+                f"{r['macs_no_scan'] / 1e9:.3f} / {r['macs_with_scan'] / 1e9:.3f}",
+                f"{r['map50']:.3f}",
+                f"{r['map50_95']:.3f}",
+                *[_ap(r, c) for c in classes],
+                f"{r['epochs']} (best {r['best_epoch']})",
+                minutes,
+            ]
+        )
+    header = ["model", "params", "fp32 MB", "GMACs (no scan / with scan)", "mAP@0.5", "mAP@0.5:0.95"]
+    header += [f"{c} AP@0.5 / 0.5:0.95" for c in classes] + ["epochs", "train min"]
+    return _table(header, body) + _provenance(record)
+
+
+def ablations_table() -> str | None:
+    """Issue 7's table: every run of the study, with navigation success."""
+    record = _load("ablations")
+    if record is None:
+        return None
+    body = []
+    for r in record["rows"]:
+        nav = r["navigation"]
+        body.append(
+            [
+                r["name"],
+                f"{r['params']:,}",
+                f"{r['macs_no_scan'] / 1e9:.3f} / {r['macs_with_scan'] / 1e9:.3f}",
+                f"{r['latency_ms_p50']:.1f}",
+                f"{r['map50']:.3f}",
+                f"{r['map50_95']:.3f}",
+                f"{100 * nav['success_rate']:.0f}% ({nav['episodes']})",
+                str(r["epochs"]),
+            ]
+        )
+    header = ["run", "params", "GMACs (no scan / with scan)", "ONNX ms, 1 thread, p50", "mAP@0.5", "mAP@0.5:0.95"]
+    header += [f"{record['navigation']['scenario'].replace('_', ' ')} success (episodes)", "epochs"]
+    text = _table(header, body)
+    if record.get("not_trained"):
+        text += f"\nNot trained yet: {', '.join(record['not_trained'])}.\n"
+    return text + _provenance(record)
+
+
 TABLES: dict[str, Callable[[], str | None]] = {
+    "detection": detection_table,
+    "ablations": ablations_table,
     "navigation": navigation_table,
     "models": models_table,
     "latency": latency_table,

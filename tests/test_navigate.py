@@ -48,6 +48,7 @@ def test_training_resumes_from_the_latest_checkpoint(policy: Path, tmp_path: Pat
 def test_navigate_reports_success_and_writes_a_gif(policy: Path, tmp_path: Path, capsys) -> None:
     gif = tmp_path / "episode.gif"
     args = ["navigate", "--scenario", "one_box", "--policy", str(policy / "policy.zip"), "--episodes", "3"]
+    args += ["--detector", "oracle"]
     assert main([*args, "--seed", "7", "--image-size", "32", "--video", str(gif), "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert {"success_rate", "episodes", "mean_steps", "outcomes"} <= set(result)
@@ -88,5 +89,6 @@ def test_the_shipped_three_box_policy_runs_from_any_directory(tmp_path: Path, mo
 
     monkeypatch.chdir(tmp_path)
     assert default_policy("three_boxes").is_file(), "the package ships ppo_three_boxes.zip"
-    assert main(["navigate", "--scenario", "three_boxes", "--episodes", "2", "--image-size", "48", "--json"]) == 0
+    args = ["navigate", "--scenario", "three_boxes", "--episodes", "2", "--detector", "oracle", "--image-size", "48"]
+    assert main([*args, "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["episodes"] == 2

@@ -170,15 +170,13 @@ def tiny_args(shapes: Path, keep_variant: bool = False) -> list[str]:
     ]  # fmt: skip
 
 
+OVERLAYS = sorted(p.name for p in (Path(__file__).parent.parent / "configs/ablations").glob("student_*.yaml"))
+
+
 @pytest.mark.parametrize(
     "configs",
-    [
-        ["configs/teacher.yaml"],
-        ["configs/student.yaml"],
-        ["configs/student.yaml", "configs/ablations/student_no_kd.yaml"],
-        ["configs/student.yaml", "configs/ablations/student_nossm.yaml"],
-        ["configs/student.yaml", "configs/ablations/student_unshared.yaml"],
-    ],
+    [["configs/teacher.yaml"], ["configs/student.yaml"]]
+    + [["configs/student.yaml", f"configs/ablations/{name}"] for name in OVERLAYS],
 )
 def test_fast_dev_run_of_every_config(configs, shapes: Path, teacher_ckpt: Path, tmp_path: Path, monkeypatch) -> None:
     monkeypatch.chdir(tmp_path)  # bare config names resolve to the shipped files from anywhere

@@ -16,6 +16,8 @@ trainer:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
       init_args: {dirpath: runs/student/checkpoints, filename: best, monitor: val/map50_95, mode: max, save_last: true}
     - class_path: lightning.pytorch.callbacks.LearningRateMonitor
+    - class_path: lightning.pytorch.callbacks.Timer  # fitting time, kept across resumes
+      init_args: {interval: epoch}
     - class_path: edgenavmamba.training.callbacks.ExportCallback
       init_args: {dirpath: runs/student/export}
 model:

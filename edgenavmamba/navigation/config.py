@@ -2,14 +2,10 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import yaml
-
-from edgenavmamba.errors import EdgeNavError
-
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+from edgenavmamba.strict_yaml import build_dataclass, load_yaml_file
 
 
 @dataclass
@@ -57,35 +53,7 @@ class NavTrainConfig:
         return asdict(self)
 
 
-def _build(cls, values: dict, where: str):
-    known = {f.name: f for f in fields(cls)}
-    unknown = sorted(set(values) - set(known))
-    if unknown:
-        raise EdgeNavError(f"{where}: unknown key(s) {', '.join(unknown)}; known: {', '.join(known)}")
-    kwargs = {}
-    for name, value in values.items():
-        default = known[name].default_factory() if callable(known[name].default_factory) else None
-        if default is not None and hasattr(default, "__dataclass_fields__"):
-            if not isinstance(value, dict):
-                raise EdgeNavError(f"{where}: '{name}' must be a mapping")
-            value = _build(type(default), value, f"{where}: {name}")
-        elif name == "image_size":
-            value = tuple(value)
-        kwargs[name] = value
-    return cls(**kwargs)
-
-
 def load_nav_config(path: str | Path) -> NavTrainConfig:
     """A config file, or a shipped one by name (``nav/three_boxes.yaml``)."""
-    path = Path(path)
-    if not path.exists():
-        shipped = CONFIG_DIR / str(path).removeprefix("configs/")
-        if not shipped.exists():
-            choices = ", ".join(sorted(str(p.relative_to(CONFIG_DIR)) for p in (CONFIG_DIR / "nav").glob("*.yaml")))
-            raise EdgeNavError(f"{path}: no such config; pass a YAML path or one of: {choices}")
-        path = shipped
-    try:
-        values = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as error:
-        raise EdgeNavError(f"{path}: not valid YAML ({error})") from error
-    return _build(NavTrainConfig, values, str(path))
+    values, path = load_yaml_file(path, folder="nav")
+    return build_dataclass(NavTrainConfig, values, str(path))

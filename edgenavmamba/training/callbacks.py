@@ -50,13 +50,16 @@ def write_json_atomic(path: Path, payload: dict) -> None:
 
 
 def export_model(module, out: Path, fmt: str, image_size: int, val_metrics: dict, config: str | None) -> Path:
-    """Write ``module.model`` as ONNX (parity-checked) or ``.pt2``, with its model card beside it."""
+    """Write ``module.model`` as ONNX (parity-checked), ``.pt2`` or a weights-only ``.ckpt``, with its
+    model card beside it."""
     out.parent.mkdir(parents=True, exist_ok=True)
     model = module.model.cpu().eval()
     card = model_card(module, image_size, val_metrics, config)
     if fmt == "onnx":
         exported = export_onnx(model, out, (image_size, image_size))
         card["onnx_nodes"] = exported.num_nodes
+    elif fmt == "ckpt":
+        save_weights_checkpoint(module, out, val_metrics)
     else:
         program = torch.export.export(model, (torch.zeros(1, 3, image_size, image_size),))
         tmp = out.with_name(f".partial.{out.name}")  # torch.export.save wants the .pt2 suffix
@@ -66,12 +69,41 @@ def export_model(module, out: Path, fmt: str, image_size: int, val_metrics: dict
     return out
 
 
-def export_checkpoint(checkpoint: str | Path, out: str | Path, fmt: str = "onnx", image_size: int = 224) -> Path:
-    """Export a DetectorModule checkpoint (``edgenav export``)."""
+def save_weights_checkpoint(module, out: Path, val_metrics: dict) -> Path:
+    """A weights-only checkpoint (no optimizer, no teacher): what ships and what ``evaluate`` loads.
+
+    It keeps Lightning's ``state_dict`` / ``hyper_parameters`` layout, so
+    :func:`~edgenavmamba.training.module.load_detector_checkpoint` reads it like a full one.
+    """
+    from edgenavmamba.training.module import DetectorModule
+
+    allowed = DetectorModule.__init__.__code__.co_varnames
+    payload = {
+        "state_dict": {f"model.{k}": v.detach().cpu().clone() for k, v in module.model.state_dict().items()},
+        "hyper_parameters": {k: v for k, v in dict(module.hparams).items() if k in allowed},
+        "val_metrics": val_metrics,
+        "git_commit": git_commit(),
+    }
+    tmp = out.with_name(f".partial.{out.name}")
+    torch.save(payload, tmp)
+    os.replace(tmp, out)
+    return out
+
+
+def export_checkpoint(
+    checkpoint: str | Path,
+    out: str | Path,
+    fmt: str = "onnx",
+    image_size: int = 224,
+    val_metrics: dict | None = None,
+    config: str | None = None,
+) -> Path:
+    """Export a DetectorModule checkpoint (``edgenav export``); the card records ``val_metrics`` and
+    the training ``config`` when given."""
     from edgenavmamba.training.module import load_detector_checkpoint
 
     module = load_detector_checkpoint(checkpoint)
-    return export_model(module, Path(out), fmt, image_size, {}, None)
+    return export_model(module, Path(out), fmt, image_size, val_metrics or {}, config)
 
 
 class ExportCallback(pl.Callback):

@@ -1,12 +1,17 @@
-# Ablation overlay: the KD student as edgenavmamba_student_unshared.
+# Ablation overlay: the KD student as edgenavmamba_student_unshared (one S6 core per direction).
 #   edgenav fit --config configs/student.yaml --config configs/ablations/student_unshared.yaml
 trainer:
   logger:
     - class_path: lightning.pytorch.loggers.CSVLogger
       init_args: {save_dir: runs, name: student_unshared}
+    - class_path: lightning.pytorch.loggers.TensorBoardLogger
+      init_args: {save_dir: runs, name: student_unshared}
   callbacks:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
       init_args: {dirpath: runs/student_unshared/checkpoints, filename: best, monitor: val/map50_95, mode: max, save_last: true}
+    - class_path: lightning.pytorch.callbacks.LearningRateMonitor
+    - class_path: lightning.pytorch.callbacks.Timer  # fitting time, kept across resumes
+      init_args: {interval: epoch}
     - class_path: edgenavmamba.training.callbacks.ExportCallback
       init_args: {dirpath: runs/student_unshared/export}
 model:

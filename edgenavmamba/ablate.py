@@ -1,0 +1,311 @@
+"""Ablation studies: train every variant on the same data and seeds, evaluate each, tabulate.
+
+``edgenav ablate --config ablations/study.yaml`` runs the study's ``edgenav fit`` commands one after
+another (each resumes from its ``last.ckpt``; a run with all its epochs is skipped), then measures
+every finished run the same way:
+
+* params, fp32 size, MACs without and with the scan;
+* mAP@0.5 and mAP@0.5:0.95 (and per class) of ``best.ckpt`` on the data's val split;
+* onnxruntime latency, one thread, p50, of the exported best model;
+* goal-navigation success with that detector in the loop: the same policy, the same episode seeds.
+
+Measurements are cached beside each run (``study_result.json``, keyed by the checkpoint), so a
+re-run only measures what changed. The table goes to ``benchmarks/results/ablations.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from edgenavmamba.errors import EdgeNavError
+from edgenavmamba.strict_yaml import build_dataclass, load_yaml_file
+
+STUDY_KEYS = ("name", "configs", "args")
+
+
+@dataclass
+class StudyRun:
+    """One ``edgenav fit``: its name (also its folder, ``runs/NAME``), configs and extra arguments."""
+
+    name: str
+    configs: list[str]
+    args: list[str] = field(default_factory=list)
+    max_epochs: int | None = None  # default: the study's
+
+
+@dataclass
+class NavigationEval:
+    scenario: str = "three_boxes"
+    policy: str | None = None  # default: the shipped policy for the scenario
+    episodes: int = 100
+    seed: int = 100_000
+
+
+@dataclass
+class StudyConfig:
+    """A study file (``configs/ablations/study.yaml``); unknown keys are errors."""
+
+    data: str = "data/shapes"
+    max_epochs: int = 30
+    precision: str = "32-true"
+    runs_dir: str = "runs"
+    image_size: int = 224
+    latency_repeats: int = 50
+    navigation: NavigationEval = field(default_factory=NavigationEval)
+    runs: list[StudyRun] = field(default_factory=list)
+
+
+def load_study(path: str | Path) -> tuple[StudyConfig, Path]:
+    """The study and the file it came from (a path, or a shipped config by name)."""
+    values, path = load_yaml_file(path)
+    runs = values.pop("runs", None)
+    if not isinstance(runs, list) or not runs:
+        raise EdgeNavError(f"{path}: 'runs' must be a non-empty list of {{name, configs, args}}")
+    study = build_dataclass(StudyConfig, values, str(path))
+    for index, run in enumerate(runs):
+        where = f"{path}: runs[{index}]"
+        if not isinstance(run, dict) or "name" not in run or "configs" not in run:
+            raise EdgeNavError(f"{where}: each run needs a name and a list of configs")
+        study.runs.append(build_dataclass(StudyRun, run, where))
+    names = [r.name for r in study.runs]
+    if len(set(names)) != len(names):
+        raise EdgeNavError(f"{path}: run names must be unique, got {names}")
+    return study, path
+
+
+# --------------------------------------------------------------------------------------------
+# Training
+# --------------------------------------------------------------------------------------------
+def run_dir(study: StudyConfig, run: StudyRun) -> Path:
+    return Path(study.runs_dir) / run.name
+
+
+def epochs_done(checkpoint: Path) -> int:
+    """Epochs a ``last.ckpt`` holds (0 when there is none)."""
+    if not checkpoint.is_file():
+        return 0
+    import torch
+
+    state = torch.load(checkpoint, map_location="cpu", weights_only=False)
+    return int(state["epoch"]) + 1
+
+
+def max_epochs(study: StudyConfig, run: StudyRun) -> int:
+    return run.max_epochs or study.max_epochs
+
+
+def fit_arguments(study: StudyConfig, run: StudyRun) -> list[str]:
+    """The ``edgenav fit`` arguments of one run, resuming from its ``last.ckpt`` if there is one."""
+    args = ["fit"]
+    for config in run.configs:
+        args += ["--config", config]
+    args += ["--trainer.max_epochs", str(max_epochs(study, run)), "--trainer.precision", study.precision]
+    args += ["--data.init_args.data", study.data, *run.args]
+    last = run_dir(study, run) / "checkpoints" / "last.ckpt"
+    if last.is_file():
+        args += ["--ckpt_path", str(last)]
+    return args
+
+
+def train_run(study: StudyConfig, run: StudyRun) -> bool:
+    """Train (or resume) one run in a child process; False when it was already finished."""
+    folder = run_dir(study, run)
+    if epochs_done(folder / "checkpoints" / "last.ckpt") >= max_epochs(study, run):
+        return False
+    folder.mkdir(parents=True, exist_ok=True)
+    args = fit_arguments(study, run)
+    log = folder / "fit.log"
+    print(f"[{run.name}] edgenav {' '.join(args)}  (log: {log})", flush=True)
+    with log.open("a") as out:
+        out.write(f"\n$ edgenav {' '.join(args)}\n")
+        out.flush()
+        code = subprocess.call([sys.executable, "-m", "edgenavmamba.cli", *args], stdout=out, stderr=out)
+    if code != 0:
+        raise EdgeNavError(f"{run.name}: edgenav fit exited with {code}; see {log}")
+    if not (folder / "checkpoints" / "best.ckpt").is_file():
+        raise EdgeNavError(
+            f"{run.name}: no {folder}/checkpoints/best.ckpt after fit; its overlay's ModelCheckpoint "
+            f"must write to {folder}/checkpoints"
+        )
+    return True
+
+
+# --------------------------------------------------------------------------------------------
+# Measuring
+# --------------------------------------------------------------------------------------------
+def training_time(folder: Path) -> float | None:
+    """Seconds of fitting (training + validation) from the ``Timer`` callback's state in
+    ``last.ckpt``; for runs without it, the span of their TensorBoard event files."""
+    import torch
+
+    last = folder / "checkpoints" / "last.ckpt"
+    if last.is_file():
+        callbacks = torch.load(last, map_location="cpu", weights_only=False).get("callbacks", {})
+        for key, state in callbacks.items():
+            if key.startswith("Timer"):
+                elapsed = state["time_elapsed"]
+                return float(elapsed.get("train", 0.0) + elapsed.get("validate", 0.0))
+    total = 0.0
+    for events in folder.glob("version_*/events.out.tfevents.*"):
+        from tensorboard.backend.event_processing.event_file_loader import EventFileLoader
+
+        times = [event.wall_time for event in EventFileLoader(str(events)).Load()]
+        if len(times) > 1:
+            total += times[-1] - times[0]
+    return total or None
+
+
+def measure_run(study: StudyConfig, run: StudyRun) -> dict:
+    """Every figure of one finished run (cached in ``runs/NAME/study_result.json``)."""
+    import numpy as np
+    import torch
+
+    from edgenavmamba.evaluate import evaluate
+    from edgenavmamba.export import INPUT_NAME, onnx_session
+    from edgenavmamba.measure import latency_stats
+    from edgenavmamba.models.profile import profile_model
+    from edgenavmamba.training.callbacks import export_checkpoint
+    from edgenavmamba.training.module import load_detector_checkpoint
+
+    folder = run_dir(study, run)
+    image_size = study.image_size
+    best = folder / "checkpoints" / "best.ckpt"
+    stat = best.stat()
+    key = {"checkpoint": str(best), "mtime": stat.st_mtime, "size": stat.st_size}
+    key["navigation"] = asdict(study.navigation)
+    cache = folder / "study_result.json"
+    if cache.is_file():
+        cached = json.loads(cache.read_text())
+        if cached.get("key") == key:
+            return cached["row"]
+
+    module = load_detector_checkpoint(best)
+    variant = module.hparams.model
+    profile = profile_model(module.model, variant, (image_size, image_size))
+    onnx_path = folder / "study" / f"{variant}.onnx"
+    export_checkpoint(best, onnx_path, "onnx", image_size)
+    session = onnx_session(onnx_path, threads=1)
+    image = np.random.default_rng(0).standard_normal((1, 3, image_size, image_size)).astype(np.float32)
+    latency = latency_stats(lambda: session.run(None, {INPUT_NAME: image}), repeats=study.latency_repeats)
+    accuracy = evaluate(best, study.data, image_size)
+    checkpoint = torch.load(best, map_location="cpu", weights_only=False)
+    row = {
+        "name": run.name,
+        "configs": run.configs,
+        "args": run.args,
+        "variant": variant,
+        "model_kwargs": module.hparams.model_kwargs or {},
+        "params": profile.params,
+        "size_mb": profile.size_mb,
+        "macs_no_scan": profile.macs_no_scan,
+        "macs_with_scan": profile.macs_with_scan,
+        "latency_ms_p50": latency["p50_ms"],
+        "map50": accuracy["map50"],
+        "map50_95": accuracy["map50_95"],
+        "per_class": accuracy["per_class"],
+        "epochs": epochs_done(folder / "checkpoints" / "last.ckpt"),
+        "best_epoch": int(checkpoint["epoch"]) + 1,
+        "train_seconds": training_time(folder),
+        "navigation": navigation_success(study.navigation, onnx_path, image_size),
+    }
+    cache.write_text(json.dumps({"key": key, "row": row}, indent=2) + "\n")
+    return row
+
+
+def navigation_success(nav: NavigationEval, detector: Path, image_size: int) -> dict:
+    """Success with this detector in the loop, over the study's fixed episode seeds."""
+    from edgenavmamba.cli import default_policy
+    from edgenavmamba.envs.navigation import make_goal_env
+    from edgenavmamba.navigation.providers import make_provider
+    from edgenavmamba.navigation.rollout import run_episodes
+    from edgenavmamba.navigation.train import load_policy
+
+    policy_path = Path(nav.policy) if nav.policy else default_policy(nav.scenario)
+    policy = load_policy(policy_path)
+    size = (image_size, image_size)
+    env = make_goal_env(nav.scenario, image_size=size, provider=make_provider(f"onnx:{detector}"))
+    try:
+        result = run_episodes(policy, env, nav.episodes, nav.seed, progress=False)
+    finally:
+        env.close()
+    return {"scenario": nav.scenario, "policy": str(policy_path), **result}
+
+
+# --------------------------------------------------------------------------------------------
+# The study
+# --------------------------------------------------------------------------------------------
+def run_study(
+    config: str | Path,
+    only: list[str] | None = None,
+    train: bool = True,
+    nav_episodes: int | None = None,
+    out: str | Path = "benchmarks/results/ablations.json",
+    plot: str | Path | None = "docs/ablations.png",
+) -> Path:
+    """Train what is unfinished, measure every finished run, write the table (and the plot)."""
+    from edgenavmamba.measure import write_results
+
+    study, path = load_study(config)
+    if nav_episodes is not None:
+        study.navigation.episodes = nav_episodes
+    runs = study.runs
+    if only:
+        unknown = sorted(set(only) - {r.name for r in runs})
+        if unknown:
+            raise EdgeNavError(f"{path}: no run(s) named {', '.join(unknown)}; runs: {', '.join(r.name for r in runs)}")
+        runs = [r for r in runs if r.name in only]
+    started = time.perf_counter()
+    if train:  # all training first: measuring never holds up the next fit
+        for run in runs:
+            train_run(study, run)
+    rows = []
+    for run in runs:
+        if (run_dir(study, run) / "checkpoints" / "best.ckpt").is_file():
+            print(f"[{run.name}] measuring", flush=True)
+            rows.append(measure_run(study, run))
+    payload = {
+        "benchmark": "ablations",
+        "study": str(path),
+        "data": study.data,
+        "max_epochs": {run.name: max_epochs(study, run) for run in study.runs},
+        "precision": study.precision,
+        "navigation": asdict(study.navigation),
+        "complete": len(rows) == len(study.runs),
+        "not_trained": [r.name for r in study.runs if r.name not in {row["name"] for row in rows}],
+        "rows": rows,
+        "wall_s": time.perf_counter() - started,
+    }
+    written = write_results(out, payload)
+    if plot and rows:
+        plot_accuracy_latency(rows, Path(plot))
+    return written
+
+
+def plot_accuracy_latency(rows: list[dict], out: Path) -> Path:
+    """mAP@0.5:0.95 against one-thread ONNX latency, marker area by params."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(figsize=(6.5, 4.5), dpi=120)
+    for row in rows:
+        axes.scatter(row["latency_ms_p50"], row["map50_95"], s=row["params"] / 5e3, alpha=0.6)
+        axes.annotate(row["name"], (row["latency_ms_p50"], row["map50_95"]), fontsize=8, ha="center", va="bottom")
+    axes.set_xlabel("onnxruntime latency, 1 thread, p50 (ms)")
+    axes.set_ylabel("val mAP@0.5:0.95")
+    axes.set_title("Ablations: accuracy against latency (marker area ~ params)")
+    axes.grid(alpha=0.3)
+    figure.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".partial.{out.name}")
+    figure.savefig(tmp, format="png")
+    plt.close(figure)
+    os.replace(tmp, out)
+    return out

@@ -1,0 +1,32 @@
+# The ablation study: every variant on the same data split and seeds, trained and measured alike.
+#   edgenav ablate --config ablations/study.yaml            # train what is unfinished, then measure
+#   edgenav ablate --config ablations/study.yaml --only teacher student student_no_kd
+# Each run resumes from runs/NAME/checkpoints/last.ckpt; a run with max_epochs done is skipped.
+data: data/shapes
+max_epochs: 3          # the CPU budget of the published table; the paper trains for longer
+precision: bf16-mixed  # float32 scan and losses inside; use 32-true on hardware without bf16
+latency_repeats: 50
+navigation:
+  scenario: three_boxes
+  episodes: 50
+  seed: 100000
+runs:
+  - name: teacher
+    configs: [teacher.yaml]
+    max_epochs: 2      # the CPU budget: the teacher costs twice a student per epoch
+  - name: student
+    configs: [student.yaml]
+  - name: student_no_kd
+    configs: [student.yaml, ablations/student_no_kd.yaml]
+  - name: student_no_feat
+    configs: [student.yaml, ablations/student_no_feat.yaml]
+  - name: student_no_logit_kd
+    configs: [student.yaml, ablations/student_no_logit_kd.yaml]
+  - name: student_nossm
+    configs: [student.yaml, ablations/student_nossm.yaml]
+  - name: student_unshared
+    configs: [student.yaml, ablations/student_unshared.yaml]
+  - name: student_d4
+    configs: [student.yaml, ablations/student_d4.yaml]
+  - name: student_d16
+    configs: [student.yaml, ablations/student_d16.yaml]

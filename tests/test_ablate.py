@@ -1,0 +1,85 @@
+"""`edgenav ablate` on a tiny study: trains, resumes (skips what is finished), measures, tabulates."""
+
+import json
+from pathlib import Path
+
+from edgenavmamba.ablate import load_study
+from edgenavmamba.cli import main
+from edgenavmamba.data.generate import GenerateConfig, generate_dataset
+
+SIZE = 64
+TINY = [
+    "--model.init_args.model", "edgenavmamba_tiny",
+    "--data.init_args.image_size", str(SIZE),
+    "--data.init_args.batch_size", "4",
+    "--data.init_args.num_workers", "0",
+    "--trainer.limit_train_batches", "2",
+    "--trainer.limit_val_batches", "1",
+]  # fmt: skip
+
+
+def write_study(folder: Path, data: Path) -> Path:
+    runs = [
+        {"name": "teacher", "configs": ["teacher.yaml"], "args": TINY},
+        {"name": "student", "configs": ["student.yaml"], "args": TINY},
+    ]
+    study = {
+        "data": str(data),
+        "max_epochs": 1,
+        "precision": "32-true",
+        "image_size": SIZE,
+        "latency_repeats": 3,
+        "navigation": {"scenario": "three_boxes", "episodes": 1, "seed": 5},
+        "runs": runs,
+    }
+    path = folder / "study.yaml"
+    path.write_text(json.dumps(study))  # JSON is YAML
+    return path
+
+
+def test_a_tiny_study_trains_measures_and_resumes(tmp_path: Path, monkeypatch) -> None:
+    data = tmp_path / "shapes"
+    generate_dataset(data, GenerateConfig(num_images=12, image_size=SIZE, seed=3), workers=1, progress=False)
+    study = write_study(tmp_path, data)
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "ablations.json"
+    assert main(["ablate", "--config", str(study), "--out", str(out), "--plot", str(tmp_path / "plot.png")]) == 0
+    record = json.loads(out.read_text())
+    assert record["complete"] and [r["name"] for r in record["rows"]] == ["teacher", "student"]
+    for row in record["rows"]:
+        assert row["epochs"] == 1 and row["params"] > 0 and row["latency_ms_p50"] > 0
+        assert 0.0 <= row["map50_95"] <= row["map50"] <= 1.0
+        assert set(row["per_class"]) <= {"red", "blue", "black"}
+        assert row["navigation"]["episodes"] == 1 and row["train_seconds"] > 0
+    assert (tmp_path / "plot.png").read_bytes()[:4] == b"\x89PNG"
+    assert {"command", "commit", "date", "machine"} <= set(record)
+    # A second run trains nothing (every run has its epochs) and reads the cached measurements.
+    best = tmp_path / "runs/teacher/checkpoints/best.ckpt"
+    stamp = best.stat().st_mtime
+    assert main(["ablate", "--config", str(study), "--out", str(out), "--plot", ""]) == 0
+    assert best.stat().st_mtime == stamp
+    assert json.loads(out.read_text())["rows"] == record["rows"]
+
+
+def test_study_errors_are_one_line(tmp_path: Path, capsys) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("max_epoch: 3\nruns: [{name: a, configs: [teacher.yaml]}]\n")
+    assert main(["ablate", "--config", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "unknown key(s) max_epoch" in err
+    assert main(["ablate", "--only", "studnet", "--no-train"]) == 2
+    assert "no run(s) named studnet" in capsys.readouterr().err
+
+
+def test_the_shipped_study_names_every_ablation() -> None:
+    study, _ = load_study("ablations/study.yaml")
+    names = {r.name for r in study.runs}
+    assert {"teacher", "student", "student_no_kd", "student_nossm", "student_unshared"} <= names
+    assert {"student_no_feat", "student_no_logit_kd", "student_d4", "student_d16"} <= names
+
+
+def test_a_run_without_configs_is_refused(tmp_path: Path, capsys) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("runs: [{name: a}]\n")
+    assert main(["ablate", "--config", str(bad)]) == 2
+    assert "each run needs a name and a list of configs" in capsys.readouterr().err
