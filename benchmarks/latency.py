@@ -13,12 +13,11 @@ import argparse
 import tempfile
 from pathlib import Path
 
-import numpy as np
 import torch
 from tqdm import tqdm
 
 from edgenavmamba.export import INPUT_NAME, export_onnx, onnx_session
-from edgenavmamba.measure import write_results
+from edgenavmamba.measure import round_robin, write_results
 from edgenavmamba.models import DEFAULT_D_STATE, create_detector
 
 RESULTS = Path(__file__).parent / "results"
@@ -28,25 +27,6 @@ DEFAULT_MODELS = [
     ("edgenavmamba_student_nossm", DEFAULT_D_STATE),
     ("edgenavmamba_student_unshared", DEFAULT_D_STATE),
 ]
-
-
-def round_robin(runners: dict[str, callable], repeats: int, warmup: int = 3) -> dict[str, dict[str, float]]:
-    """Time every runner in turn, ``repeats`` rounds; p50 / p90 in ms per runner."""
-    import time
-
-    for fn in runners.values():
-        for _ in range(warmup):
-            fn()
-    times: dict[str, list[float]] = {key: [] for key in runners}
-    for _ in tqdm(range(repeats), desc="timing rounds", leave=False):
-        for key, fn in runners.items():
-            t0 = time.perf_counter()
-            fn()
-            times[key].append((time.perf_counter() - t0) * 1e3)
-    return {
-        key: {"p50_ms": float(np.percentile(v, 50)), "p90_ms": float(np.percentile(v, 90)), "repeats": repeats}
-        for key, v in times.items()
-    }
 
 
 def main() -> None:
@@ -82,8 +62,8 @@ def main() -> None:
                     m(image)
 
             torch_runners[key] = eager
-        ort_stats = round_robin(ort_runners, args.repeats)
-        torch_stats = round_robin(torch_runners, args.torch_repeats)
+        ort_stats = round_robin(ort_runners, args.repeats, progress=True)
+        torch_stats = round_robin(torch_runners, args.torch_repeats, progress=True)
     for key, row in rows.items():
         row["onnxruntime"] = ort_stats[key]
         row["torch_eager"] = torch_stats[key]

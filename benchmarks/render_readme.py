@@ -235,7 +235,36 @@ def ablations_table() -> str | None:
     return text + _provenance(record)
 
 
+def shipped_table() -> str | None:
+    """The shipped student: ONNX against its checkpoint through ``edgenav evaluate``."""
+    record = _load("shipped_weights")
+    if record is None:
+        return None
+    rows = []
+    for label, key in (("ONNX (`edgenavmamba_student.onnx`)", "student_onnx"), ("checkpoint", "student_ckpt")):
+        result = record[key]
+        rows.append([label, f"{result['map50']:.4f}", f"{result['map50_95']:.4f}"])
+    delta = record["abs_difference"]
+    rows.append(["difference", f"{delta['map50']:.4f}", f"{delta['map50_95']:.4f}"])
+    verdict = "within" if record["within_tolerance"] else "outside"
+    text = _table(["shipped student", "mAP@0.5", "mAP@0.5:0.95"], rows)
+    text += f"\nThe difference is {verdict} the ±{record['tolerance']} tolerance.\n"
+    return text + _provenance(record)
+
+
+def nav_throughput_table() -> str | None:
+    record = _load("nav_throughput")
+    if record is None:
+        return None
+    rows = [
+        [r["boxes_from"], f"{r['image_size']} px", str(r["workers"]), f"{r['steps_per_s']:.1f}"] for r in record["rows"]
+    ]
+    return _table(["boxes from", "render size", "workers", "env steps/s"], rows) + _provenance(record)
+
+
 TABLES: dict[str, Callable[[], str | None]] = {
+    "nav_throughput": nav_throughput_table,
+    "shipped": shipped_table,
     "detection": detection_table,
     "ablations": ablations_table,
     "navigation": navigation_table,

@@ -26,6 +26,9 @@ LIGHTNING_COMMANDS = {
 
 
 CONFIG_DIR = Path(__file__).parent / "configs"
+WEIGHTS_DIR = Path(__file__).parent / "weights"
+# The trained student that ships with the package (see edgenavmamba/weights/README.md).
+SHIPPED_DETECTOR = WEIGHTS_DIR / "edgenavmamba_student.onnx"
 
 
 def shipped_configs() -> list[str]:
@@ -196,7 +199,11 @@ def _run_dataset(args: argparse.Namespace) -> int:
 # evaluate, export
 # --------------------------------------------------------------------------------------------
 def _add_evaluate_args(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--weights", required=True, help="a .ckpt from edgenav fit, or an exported .onnx")
+    parser.add_argument(
+        "--weights",
+        default=str(SHIPPED_DETECTOR),
+        help="a .ckpt from edgenav fit, or an exported .onnx (default: the shipped student)",
+    )
     parser.add_argument("--data", required=True, help="YOLO dataset folder or data.yaml (its val split is used)")
     parser.add_argument("--image-size", type=int, default=None, help="default: the ONNX input's, or 224")
     parser.add_argument("--batch-size", type=int, default=16)
@@ -218,17 +225,161 @@ def _run_evaluate(args: argparse.Namespace) -> int:
 
 
 def _add_export_args(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--weights", required=True, help="a .ckpt from edgenav fit")
-    parser.add_argument("--format", choices=["onnx", "pt2"], default="onnx", help="ONNX, or torch.export's .pt2")
+    parser.add_argument("--weights", required=True, help="a .ckpt from edgenav fit (with --int8: or an .onnx)")
+    parser.add_argument(
+        "--format",
+        choices=["onnx", "pt2", "ckpt"],
+        default="onnx",
+        help="ONNX, torch.export's .pt2, or a weights-only .ckpt (no optimizer or teacher state)",
+    )
     parser.add_argument("--out", required=True, help="file to write (a model card JSON goes beside it)")
     parser.add_argument("--image-size", type=int, default=224)
+    parser.add_argument(
+        "--int8",
+        action="store_true",
+        help="write an int8 ONNX (static QDQ, per-channel; from a .ckpt the fp32 export is quantized)",
+    )
+    parser.add_argument("--calib-data", default=None, help="--int8: YOLO dataset folder; its images/train calibrate")
+    parser.add_argument("--calib-images", type=int, default=64, help="--int8: calibration images (default 64)")
 
 
 def _run_export(args: argparse.Namespace) -> int:
+    weights = Path(args.weights)
+    if args.int8:
+        return _run_export_int8(args, weights)
+    if weights.suffix == ".onnx":
+        raise EdgeNavError(f"{weights}: already ONNX; pass --int8 --calib-data DATASET to quantize it")
     from edgenavmamba.training.callbacks import export_checkpoint
 
     path = export_checkpoint(args.weights, args.out, args.format, args.image_size)
     print(f"wrote {path} and {path.name}.json")
+    return 0
+
+
+def _run_export_int8(args: argparse.Namespace, weights: Path) -> int:
+    import tempfile
+
+    from edgenavmamba.edge.quantize import quantize_int8
+
+    if args.format != "onnx":
+        raise EdgeNavError(f"--int8 writes ONNX, not --format {args.format}")
+    if args.calib_data is None:
+        raise EdgeNavError("--int8 needs --calib-data DATASET: a YOLO folder whose images/train calibrate the ranges")
+    if weights.suffix == ".onnx":
+        path = quantize_int8(weights, args.out, args.calib_data, args.calib_images)
+    else:
+        from edgenavmamba.training.callbacks import export_checkpoint
+
+        with tempfile.TemporaryDirectory() as tmp:  # the fp32 export, quantized, then dropped
+            fp32 = Path(tmp) / f"{Path(args.out).stem.removesuffix('_int8')}.onnx"
+            export_checkpoint(weights, fp32, "onnx", args.image_size)
+            path = quantize_int8(fp32, args.out, args.calib_data, args.calib_images)
+    print(f"wrote {path} (int8) and {path.name}.json")
+    return 0
+
+
+# --------------------------------------------------------------------------------------------
+# run, bench (the edge runtime: no torch)
+# --------------------------------------------------------------------------------------------
+def _add_run_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--detector", default=None, help="detector .onnx (default: the shipped student's)")
+    parser.add_argument("--policy", default=None, help="policy .onnx (default: the shipped ppo_three_boxes.onnx)")
+    parser.add_argument("--source", required=True, help="an image, a folder of images, a video, or a camera index")
+    parser.add_argument("--goal", default="red", help="goal class, by name or index (default red)")
+    parser.add_argument("--json", action="store_true", help="one JSON line per frame on stdout")
+    parser.add_argument("--max-frames", type=int, default=None, help="stop after this many frames")
+    parser.add_argument("--threads", type=int, default=0, help="detector threads (default 0: all cores)")
+    parser.add_argument("--conf", type=float, default=None, help="confidence threshold (default: the model card's)")
+
+
+def _run_run(args: argparse.Namespace) -> int:
+    from edgenavmamba.edge.pipeline import run_command
+
+    run_command(
+        args.detector,
+        args.policy,
+        args.source,
+        args.goal,
+        max_frames=args.max_frames,
+        json_lines=args.json,
+        threads=args.threads,
+        conf_threshold=args.conf,
+    )
+    return 0
+
+
+def _add_bench_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--models",
+        nargs="+",
+        default=None,
+        metavar="ONNX",
+        help="detector .onnx files, or .ckpt (exported here; needs torch); default: the shipped teacher and student",
+    )
+    parser.add_argument(
+        "--variants",
+        nargs="+",
+        default=None,
+        metavar="NAME",
+        help="also registered variants, exported with random weights (untrained; needs torch)",
+    )
+    parser.add_argument("--image-size", type=int, default=224, help="export size of .ckpt models and --variants")
+    parser.add_argument("--int8", action="store_true", help="also each model's int8 copy (X_int8.onnx, or quantized)")
+    parser.add_argument("--calib-data", default=None, help="--int8: YOLO dataset folder to quantize with")
+    parser.add_argument("--calib-images", type=int, default=64)
+    parser.add_argument("--threads", type=int, nargs="+", default=None, help="default: 1 and all cores")
+    parser.add_argument("--repeats", type=int, default=50)
+    parser.add_argument("--warmup", type=int, default=5)
+    parser.add_argument("--power", choices=["jetson", "rpi5"], default=None, help="read power on this device")
+    parser.add_argument("--min-block-s", type=float, default=5.0, help="--power: seconds per model at least")
+    parser.add_argument("--out", default="benchmarks/results/edge_bench.json", help="result file (JSON)")
+    parser.add_argument("--json", action="store_true", help="print the result JSON instead of a table")
+
+
+def _run_bench(args: argparse.Namespace) -> int:
+    from edgenavmamba.edge.bench import markdown_table, run_bench
+    from edgenavmamba.measure import write_results
+
+    result = run_bench(
+        models=args.models,
+        variants=args.variants,
+        image_size=args.image_size,
+        int8=args.int8,
+        calib_data=args.calib_data,
+        calib_images=args.calib_images,
+        threads=args.threads,
+        repeats=args.repeats,
+        warmup=args.warmup,
+        power=args.power,
+        min_block_s=args.min_block_s,
+        progress=not args.json,
+    )
+    path = write_results(args.out, result)
+    if args.json:
+        print(path.read_text(), end="")
+    else:
+        print(markdown_table(result), end="")
+        print(f"wrote {path}")
+    return 0
+
+
+# --------------------------------------------------------------------------------------------
+# ablate
+# --------------------------------------------------------------------------------------------
+def _add_ablate_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", default="ablations/study.yaml", help="a study file (default: the shipped one)")
+    parser.add_argument("--only", nargs="+", default=None, metavar="RUN", help="train and measure these runs only")
+    parser.add_argument("--no-train", action="store_true", help="measure the runs that are trained; train nothing")
+    parser.add_argument("--nav-episodes", type=int, default=None, help="override the study's navigation episodes")
+    parser.add_argument("--out", default="benchmarks/results/ablations.json")
+    parser.add_argument("--plot", default="docs/ablations.png", help="accuracy-latency plot ('' for none)")
+
+
+def _run_ablate(args: argparse.Namespace) -> int:
+    from edgenavmamba.ablate import run_study
+
+    path = run_study(args.config, args.only, not args.no_train, args.nav_episodes, out=args.out, plot=args.plot or None)
+    print(f"wrote {path}")
     return 0
 
 
@@ -246,7 +397,12 @@ def _add_navigate_args(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="an SB3 policy .zip (default: runs/nav/SCENARIO/policy.zip, else the shipped one)",
     )
-    parser.add_argument("--detector", default="oracle", help="oracle, onnx:PATH (exported detector) or ckpt:PATH")
+    parser.add_argument(
+        "--detector",
+        default=None,
+        help="oracle (simulator boxes), onnx:PATH (exported detector) or ckpt:PATH "
+        "(default: the shipped student, onnx:edgenavmamba/weights/edgenavmamba_student.onnx)",
+    )
     parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument("--seed", type=int, default=100_000, help="first episode seed (held out from training)")
     parser.add_argument("--image-size", type=int, default=None, help="render size (default 96; 224 with a detector)")
@@ -256,9 +412,6 @@ def _add_navigate_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default=None, help="train: output folder (default runs/nav/SCENARIO)")
     parser.add_argument("--total-timesteps", type=int, default=None, help="train: override the config")
     parser.add_argument("--export-onnx", default=None, help="write the policy's action logits as ONNX here")
-
-
-WEIGHTS_DIR = Path(__file__).parent / "weights"
 
 
 def default_policy(scenario: str) -> Path:
@@ -292,18 +445,19 @@ def _run_navigate(args: argparse.Namespace) -> int:
 
         print(f"wrote {export_policy_onnx(policy, args.export_onnx)}")
         return 0
-    size = args.image_size or (96 if args.detector == "oracle" else 224)
-    env = make_goal_env(args.scenario, image_size=(size, size), provider=make_provider(args.detector))
+    detector = args.detector or f"onnx:{SHIPPED_DETECTOR}"
+    size = args.image_size or (96 if detector == "oracle" else 224)
+    env = make_goal_env(args.scenario, image_size=(size, size), provider=make_provider(detector))
     try:
         result = run_episodes(policy, env, args.episodes, args.seed, args.video)
     finally:
         env.close()
-    result = {"scenario": args.scenario, "detector": args.detector, **result}
+    result = {"scenario": args.scenario, "detector": detector, **result}
     if args.json:
         print(json.dumps(result, indent=2))
     else:
         counts = ", ".join(f"{k} {v}" for k, v in result["outcomes"].items())
-        print(f"{args.scenario} with {args.detector}: success {result['success_rate']:.1%} over {args.episodes} "
+        print(f"{args.scenario} with {detector}: success {result['success_rate']:.1%} over {args.episodes} "
               f"episodes (seeds from {args.seed}), mean {result['mean_steps']:.1f} steps; {counts}")  # fmt: skip
     return 0
 
@@ -314,7 +468,11 @@ def predict_parser() -> argparse.ArgumentParser:
         description="Detect boxes in an image, a folder of images or a video; "
         "write annotated images and predictions.json. (Without --source: LightningCLI's predict.)",
     )
-    parser.add_argument("--weights", required=True, help="a .ckpt from edgenav fit, or an exported .onnx")
+    parser.add_argument(
+        "--weights",
+        default=str(SHIPPED_DETECTOR),
+        help="a .ckpt from edgenav fit, or an exported .onnx (default: the shipped student)",
+    )
     parser.add_argument("--source", required=True, help="an image, a folder of images, or a video file")
     parser.add_argument("--out", default="runs/predict", help="output folder (default runs/predict)")
     parser.add_argument("--image-size", type=int, default=None, help="default: the ONNX input's, or 224")
@@ -343,6 +501,9 @@ COMMANDS: dict[str, Command] = {
     "evaluate": ("mAP of a checkpoint or an ONNX export on a YOLO folder", _add_evaluate_args, _run_evaluate),
     "export": ("export a checkpoint to ONNX (parity-checked) or torch.export", _add_export_args, _run_export),
     "navigate": ("run (or train) a PPO goal-navigation policy in MiniWorld", _add_navigate_args, _run_navigate),
+    "ablate": ("train and measure every variant of an ablation study", _add_ablate_args, _run_ablate),
+    "run": ("run detector + policy ONNX on frames: one action per frame (no torch)", _add_run_args, _run_run),
+    "bench": ("edge figures: latency, CPU time, size, MACs, power; fp32 / int8", _add_bench_args, _run_bench),
 }
 
 

@@ -13,10 +13,11 @@ import numpy as np
 import torch
 from torch import nn
 
+from edgenavmamba.edge.session import INPUT_NAME, OUTPUT_NAME, onnx_session
 from edgenavmamba.errors import EdgeNavError
 
-INPUT_NAME = "images"
-OUTPUT_NAME = "predictions"
+__all__ = ["INPUT_NAME", "ONNX_OPSET", "OUTPUT_NAME", "ExportParityError", "OnnxExport", "export_onnx", "onnx_session"]
+
 ONNX_OPSET = 18
 
 
@@ -29,17 +30,6 @@ class OnnxExport:
     path: Path
     num_nodes: int
     max_abs_diff: float
-
-
-def onnx_session(path: str | os.PathLike, threads: int = 1):
-    """An onnxruntime CPU session with ``threads`` intra-op threads (0 = all cores)."""
-    import onnxruntime as ort
-
-    options = ort.SessionOptions()
-    options.intra_op_num_threads = threads
-    options.inter_op_num_threads = 1
-    options.log_severity_level = 3
-    return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
 
 
 def export_onnx(

@@ -41,6 +41,42 @@ def latency_stats(fn: Callable[[], object], repeats: int = 50, warmup: int = 5) 
     }
 
 
+def round_robin(
+    runners: dict[str, Callable[[], object]], repeats: int, warmup: int = 3, progress: bool = False
+) -> dict[str, dict[str, float]]:
+    """Time every runner in turn, ``repeats`` rounds, so that the machine's noise falls on all alike.
+
+    Per runner: wall-clock p50 / p90 / mean and mean CPU time of the process (all its threads) per
+    call, in milliseconds.
+    """
+    for fn in runners.values():
+        for _ in range(warmup):
+            fn()
+    wall: dict[str, list[float]] = {key: [] for key in runners}
+    cpu: dict[str, list[float]] = {key: [] for key in runners}
+    rounds = range(repeats)
+    if progress:
+        from tqdm import tqdm
+
+        rounds = tqdm(rounds, desc="timing rounds", leave=False, disable=None)  # None: only on a terminal
+    for _ in rounds:
+        for key, fn in runners.items():
+            t0, c0 = time.perf_counter(), time.process_time()
+            fn()
+            wall[key].append((time.perf_counter() - t0) * 1e3)
+            cpu[key].append((time.process_time() - c0) * 1e3)
+    return {
+        key: {
+            "p50_ms": float(np.percentile(wall[key], 50)),
+            "p90_ms": float(np.percentile(wall[key], 90)),
+            "mean_ms": float(np.mean(wall[key])),
+            "cpu_ms": float(np.mean(cpu[key])),
+            "repeats": repeats,
+        }
+        for key in runners
+    }
+
+
 def _cpu_model() -> str:
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -51,6 +87,18 @@ def _cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+def _installed_version(*distributions: str) -> str | None:
+    """The version of the first installed distribution of ``distributions``, read without importing it."""
+    from importlib import metadata
+
+    for name in distributions:
+        try:
+            return metadata.version(name)
+        except metadata.PackageNotFoundError:
+            continue
+    return None
+
+
 def machine_info() -> dict[str, object]:
     info: dict[str, object] = {
         "cpu": _cpu_model(),
@@ -58,11 +106,13 @@ def machine_info() -> dict[str, object]:
         "platform": platform.platform(),
         "python": platform.python_version(),
     }
-    for module in ("torch", "onnxruntime", "numpy"):
-        try:
-            info[module] = __import__(module).__version__
-        except ImportError:
-            pass
+    # Versions from the installed metadata: importing torch just to read its version would make every
+    # result file pull torch in (the edge runtime runs without it).
+    for module, distributions in (("torch", ("torch",)), ("onnxruntime", ("onnxruntime", "onnxruntime-gpu")),
+                                  ("numpy", ("numpy",))):  # fmt: skip
+        version = _installed_version(*distributions)
+        if version is not None:
+            info[module] = version
     return info
 
 
@@ -87,9 +137,18 @@ def write_results(path: str | os.PathLike, payload: dict) -> Path:
         "machine": machine_info(),
         **payload,
     }
-    fd, tmp = tempfile.mkstemp(suffix=".json", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
-        json.dump(record, f, indent=2)
-        f.write("\n")
-    os.replace(tmp, path)
+    return write_json_atomic(path, record)
+
+
+def write_json_atomic(path: str | os.PathLike, payload: object) -> Path:
+    """Write ``payload`` as indented JSON through a temporary file, so a crash never leaves half a file."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(suffix=".json", dir=path.parent, prefix=".partial.")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(payload, f, indent=2)
+            f.write("\n")
+        os.replace(tmp, path)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
     return path

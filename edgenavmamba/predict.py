@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -11,43 +10,11 @@ import torch
 
 from edgenavmamba.data.datamodule import to_model_input
 from edgenavmamba.data.preview import PALETTE
-from edgenavmamba.data.yolo import IMAGE_SUFFIXES, read_image
-from edgenavmamba.errors import EdgeNavError
+from edgenavmamba.edge.sources import VIDEO_SUFFIXES, frames
 from edgenavmamba.evaluate import load_predictor
 from edgenavmamba.models.postprocess import CONF_THRESHOLD, NMS_IOU, decode_detections
 
-VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
-
-
-def frames(source: Path) -> Iterator[tuple[str, np.ndarray]]:
-    """``(name, RGB image)`` for an image, every image of a folder (sorted), or every video frame."""
-    import cv2
-
-    if source.is_dir():
-        paths = sorted(p for p in source.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
-        if not paths:
-            raise EdgeNavError(f"{source}: no images ({', '.join(IMAGE_SUFFIXES)}) in this folder")
-    elif source.suffix.lower() in IMAGE_SUFFIXES:
-        paths = [source]
-    elif source.suffix.lower() in VIDEO_SUFFIXES:
-        capture = cv2.VideoCapture(str(source))
-        ok, frame = capture.read()
-        if not ok:
-            raise EdgeNavError(f"{source}: cannot read a frame from this video (missing, corrupt or unsupported codec)")
-        index = 0
-        while ok:
-            yield f"frame_{index:06d}", cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)
-            ok, frame = capture.read()
-            index += 1
-        capture.release()
-        return
-    else:
-        raise EdgeNavError(f"{source}: not an image, a folder of images or a video ({', '.join(VIDEO_SUFFIXES)})")
-    for path in paths:
-        image = read_image(path)
-        if image is None:
-            raise EdgeNavError(f"{path}: corrupt or unreadable image")
-        yield path.name, image
+__all__ = ["VIDEO_SUFFIXES", "draw", "frames", "predict"]  # frames: edgenavmamba.edge.sources
 
 
 def draw(image: np.ndarray, boxes: np.ndarray, scores: np.ndarray, labels: np.ndarray, names: list[str]) -> np.ndarray:
@@ -81,7 +48,7 @@ def predict(
     out = Path(out)
     (out / "annotated").mkdir(parents=True, exist_ok=True)
     records = []
-    for name, image in tqdm(frames(Path(source)), desc="predicting", unit="img", disable=not progress):
+    for name, image in tqdm(frames(source), desc="predicting", unit="img", disable=not progress):
         height, width = image.shape[:2]
         resized = cv2.resize(image, (image_size, image_size), interpolation=cv2.INTER_AREA)
         with torch.no_grad():

@@ -74,6 +74,16 @@ def test_export_writes_a_model_card_and_a_loadable_pt2(trained, tmp_path: Path) 
     assert program.module()(torch.zeros(1, 3, SIZE, SIZE)).shape == (1, 64, 8)
 
 
+def test_weights_only_checkpoint_loads_and_scores_like_the_full_one(trained, tmp_path: Path) -> None:
+    ckpt, _, data = trained
+    slim = tmp_path / "tiny.ckpt"
+    assert main(["export", "--weights", str(ckpt), "--format", "ckpt", "--out", str(slim)]) == 0
+    state = torch.load(slim, map_location="cpu", weights_only=False)
+    assert "optimizer_states" not in state and all(k.startswith("model.") for k in state["state_dict"])
+    assert json.loads(slim.with_name(slim.name + ".json").read_text())["variant"] == "edgenavmamba_tiny"
+    assert evaluate(slim, data, image_size=SIZE) == {**evaluate(ckpt, data, image_size=SIZE), "weights": str(slim)}
+
+
 def test_onnx_with_the_wrong_input_shape_is_a_clear_error(trained, capsys) -> None:
     _, onnx, data = trained
     assert main(["evaluate", "--weights", str(onnx), "--data", str(data), "--image-size", "224"]) == 2

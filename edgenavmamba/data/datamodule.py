@@ -22,9 +22,8 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from edgenavmamba.data.yolo import DatasetError, Sample, check_dataset, open_dataset, parse_labels, read_image
+from edgenavmamba.edge.preprocess import IMAGENET_MEAN, IMAGENET_STD
 
-IMAGENET_MEAN = (0.485, 0.456, 0.406)
-IMAGENET_STD = (0.229, 0.224, 0.225)
 log = logging.getLogger(__name__)
 
 

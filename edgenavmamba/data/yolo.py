@@ -21,9 +21,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from edgenavmamba.edge.sources import IMAGE_SUFFIXES, read_image
 from edgenavmamba.errors import EdgeNavError
 
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".webp")
 SPLITS = ("train", "val")
 #: Labels may overshoot [0, 1] by float rounding only.
 EDGE_TOLERANCE = 1e-6
@@ -154,14 +154,6 @@ def parse_labels(path: Path, num_classes: int) -> tuple[np.ndarray, list[Problem
             continue
         rows.append(values)
     return np.asarray(rows, np.float32).reshape(-1, 5), problems
-
-
-def read_image(path: Path) -> np.ndarray | None:
-    """RGB uint8 image, or None if it cannot be decoded."""
-    import cv2
-
-    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    return None if image is None else cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
 
 @dataclass

@@ -8,7 +8,8 @@ the loop, a goal the detector misses is not visible.
 
 State (n = 3 classes, a = 3 actions, 18 values): ``x1, y1, x2, y2`` of the best box of each class,
 normalised to [0, 1] and zero when not detected, then the one-hot goal class, then the one-hot last
-action (zero at the start of an episode).
+action (zero at the start of an episode). :func:`edgenavmamba.edge.state.box_state` builds it, here
+and in the edge runtime.
 """
 
 from __future__ import annotations
@@ -21,11 +22,11 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from edgenavmamba.edge.state import ACTIONS, box_state
 from edgenavmamba.envs.labels import visible_boxes
 from edgenavmamba.envs.scene import CLASS_NAMES, BoxRoomEnv, BoxSpec, SceneSpec
 
 SCENARIOS = {"one_box": 1, "two_boxes": 2, "three_boxes": 3}
-ACTIONS = ("left", "right", "forward")
 LEFT, RIGHT, FORWARD = range(3)
 OPPOSITE = {LEFT: RIGHT, RIGHT: LEFT}
 
@@ -242,12 +243,7 @@ class BoxStateWrapper(gym.Wrapper):
         self.rewards: Rewards = env.unwrapped.rewards
 
     def _state(self, boxes: np.ndarray, action: int | None) -> np.ndarray:
-        goal = np.zeros(self.num_classes, np.float32)
-        goal[self.goal] = 1.0
-        last = np.zeros(self.num_actions, np.float32)
-        if action is not None:
-            last[action] = 1.0
-        return np.concatenate([boxes.reshape(-1), goal, last]).astype(np.float32)
+        return box_state(boxes, self.goal, action, self.num_actions)
 
     def reset(self, **kwargs):
         image, info = self.env.reset(**kwargs)

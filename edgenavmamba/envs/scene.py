@@ -21,7 +21,8 @@ from miniworld.entity import COLORS, Box
 from miniworld.miniworld import MiniWorldEnv
 from miniworld.params import DEFAULT_PARAMS
 
-CLASS_NAMES: tuple[str, ...] = ("red", "blue", "black")
+from edgenavmamba.edge.state import CLASS_NAMES  # ("red", "blue", "black"), shared with the edge runtime
+
 # MiniWorld has no black. Not pure black: the boxes keep visible shading on their faces.
 BLACK = np.array([0.06, 0.06, 0.06])
 COLORS.setdefault("black", BLACK)

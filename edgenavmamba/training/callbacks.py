@@ -3,9 +3,7 @@ a model card JSON beside it."""
 
 from __future__ import annotations
 
-import json
 import os
-import tempfile
 from pathlib import Path
 
 import lightning.pytorch as pl
@@ -13,7 +11,7 @@ import torch
 
 from edgenavmamba.data.datamodule import IMAGENET_MEAN, IMAGENET_STD
 from edgenavmamba.export import export_onnx
-from edgenavmamba.measure import git_commit
+from edgenavmamba.measure import git_commit, write_json_atomic
 from edgenavmamba.models.profile import profile_model
 
 
@@ -39,14 +37,6 @@ def model_card(module, image_size: int, val_metrics: dict, config_path: str | No
         "training_config": config_path,
         "git_commit": git_commit(),
     }
-
-
-def write_json_atomic(path: Path, payload: dict) -> None:
-    fd, tmp = tempfile.mkstemp(suffix=".json", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
-        json.dump(payload, f, indent=2)
-        f.write("\n")
-    os.replace(tmp, path)
 
 
 def export_model(module, out: Path, fmt: str, image_size: int, val_metrics: dict, config: str | None) -> Path:

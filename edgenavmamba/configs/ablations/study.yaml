@@ -3,7 +3,7 @@
 #   edgenav ablate --config ablations/study.yaml --only teacher student student_no_kd
 # Each run resumes from runs/NAME/checkpoints/last.ckpt; a run with max_epochs done is skipped.
 data: data/shapes
-max_epochs: 3          # the CPU budget of the published table; the paper trains for longer
+max_epochs: 2          # the 2-core CPU budget of the published table; on a GPU, train for longer
 precision: bf16-mixed  # float32 scan and losses inside; use 32-true on hardware without bf16
 latency_repeats: 50
 navigation:
@@ -13,7 +13,6 @@ navigation:
 runs:
   - name: teacher
     configs: [teacher.yaml]
-    max_epochs: 2      # the CPU budget: the teacher costs twice a student per epoch
   - name: student
     configs: [student.yaml]
   - name: student_no_kd

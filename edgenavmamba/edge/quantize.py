@@ -1,0 +1,177 @@
+"""int8 static quantization of an exported detector (onnxruntime, QDQ, per-channel weights).
+
+Dynamic quantization turns convolutions into ``ConvInteger``, which onnxruntime runs slowly or not
+at all; static quantization with QuantizeLinear / DequantizeLinear pairs (QDQ) keeps the graph's
+ops and lets the CPU provider fuse them into int8 kernels. Activation ranges are calibrated
+(min / max) on training images, preprocessed exactly as at inference (:class:`Preprocess` from the
+model card). ``quant_pre_process`` (shape inference and graph optimisation) runs first, as
+onnxruntime recommends.
+
+Needs ``onnx`` besides onnxruntime (``pip install onnx``); no torch.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import logging
+import os
+import tempfile
+import warnings
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+from edgenavmamba.edge.detector import OnnxDetector, best_box_per_class
+from edgenavmamba.edge.preprocess import MissingModelCardWarning
+from edgenavmamba.edge.session import card_path
+from edgenavmamba.edge.sources import IMAGE_SUFFIXES, read_image
+from edgenavmamba.errors import EdgeNavError
+
+DEFAULT_CALIBRATION_IMAGES = 64
+
+
+def calibration_images(calib_data: str | os.PathLike, limit: int = DEFAULT_CALIBRATION_IMAGES) -> list[Path]:
+    """Up to ``limit`` images, evenly spaced in name order, from a YOLO dataset's ``images/train``
+    (or from ``calib_data`` itself when it is a plain folder of images)."""
+    root = Path(calib_data)
+    if root.is_file() and root.suffix in (".yaml", ".yml"):
+        root = root.parent
+    folder = root / "images" / "train" if (root / "images" / "train").is_dir() else root
+    if not folder.is_dir():
+        raise EdgeNavError(
+            f"{calib_data}: no such folder; pass a YOLO dataset folder (with images/train) for calibration"
+        )
+    paths = sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+    if not paths:
+        raise EdgeNavError(f"{folder}: no images ({', '.join(IMAGE_SUFFIXES)}) to calibrate on")
+    if len(paths) > limit:
+        paths = [paths[i] for i in np.linspace(0, len(paths) - 1, limit).round().astype(int)]
+    return paths
+
+
+def _calibration_inputs(paths: list[Path], detector: OnnxDetector) -> Iterator[np.ndarray]:
+    for path in paths:
+        image = read_image(path)
+        if image is None:
+            raise EdgeNavError(f"{path}: corrupt or unreadable image (calibration data)")
+        yield detector.preprocess(image)
+
+
+def _reader(paths: list[Path], detector: OnnxDetector):
+    from onnxruntime.quantization import CalibrationDataReader
+
+    class ImageCalibrationReader(CalibrationDataReader):
+        """Feeds the calibration images, preprocessed as at inference, one at a time."""
+
+        def __init__(self) -> None:
+            self.inputs = _calibration_inputs(paths, detector)
+
+        def get_next(self) -> dict[str, np.ndarray] | None:
+            x = next(self.inputs, None)
+            return None if x is None else {detector.input_name: x}
+
+        def rewind(self) -> None:
+            self.inputs = _calibration_inputs(paths, detector)
+
+    return ImageCalibrationReader()
+
+
+def _temp_path(folder: Path, suffix: str) -> Path:
+    fd, name = tempfile.mkstemp(suffix=suffix, dir=folder, prefix=".partial.")
+    os.close(fd)
+    return Path(name)
+
+
+def quantize_int8(
+    model: str | os.PathLike,
+    out: str | os.PathLike,
+    calib_data: str | os.PathLike,
+    num_images: int = DEFAULT_CALIBRATION_IMAGES,
+    per_channel: bool = True,
+) -> Path:
+    """Write an int8 QDQ copy of the fp32 detector ``model`` to ``out``, with its model card beside it.
+
+    The card is the fp32 one plus ``precision: int8`` and a ``quantization`` record (calibration
+    images, and the largest difference from fp32 on them). Both files are written to temporary
+    names and moved into place only when the quantized graph loads and runs, so a failure never
+    replaces a good file.
+    """
+    from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
+    from onnxruntime.quantization.shape_inference import quant_pre_process
+
+    from edgenavmamba.measure import git_commit, write_json_atomic
+
+    model, out = Path(model), Path(out)
+    if model.resolve() == out.resolve():
+        raise EdgeNavError(f"{out}: the int8 model must not replace its fp32 source; pass another --out")
+    fp32 = OnnxDetector(model)
+    if fp32.precision != "fp32":
+        raise EdgeNavError(f"{model}: already {fp32.precision}; quantize the fp32 export")
+    paths = calibration_images(calib_data, num_images)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    pre, tmp, card_tmp = (_temp_path(out.parent, suffix) for suffix in (".pre.onnx", ".onnx", ".json"))
+    quiet = logging.getLogger()
+    level = quiet.level
+    try:
+        quiet.setLevel(logging.ERROR)  # quantize_static logs advice at WARNING / INFO through the root logger
+        try:
+            with contextlib.redirect_stdout(io.StringIO()):
+                quant_pre_process(str(model), str(pre))
+            source, pre_processed = pre, True
+        except Exception:  # symbolic shape inference cannot handle every graph; quantize the original then
+            source, pre_processed = model, False
+        with contextlib.redirect_stdout(io.StringIO()):
+            quantize_static(
+                str(source),
+                str(tmp),
+                _reader(paths, fp32),
+                quant_format=QuantFormat.QDQ,
+                per_channel=per_channel,
+                activation_type=QuantType.QInt8,
+                weight_type=QuantType.QInt8,
+                calibrate_method=CalibrationMethod.MinMax,
+            )
+        quiet.setLevel(level)
+        with warnings.catch_warnings():  # the card is written below
+            warnings.simplefilter("ignore", MissingModelCardWarning)
+            int8 = OnnxDetector(tmp)  # loads and has the detector's shape, or raises
+        diffs, agree, total = [], 0, 0
+        for x in list(_calibration_inputs(paths[:8], fp32)):
+            a, b = fp32.run(x), int8.run(x)
+            if not np.isfinite(b).all():
+                raise EdgeNavError(f"{model}: the int8 graph gives non-finite outputs; {out} was not written")
+            diffs.append(float(np.abs(a[:, :4] - b[:, :4]).max()))
+            boxes_a = best_box_per_class(a, fp32.num_classes, fp32.conf).any(1)
+            boxes_b = best_box_per_class(b, fp32.num_classes, fp32.conf).any(1)
+            agree, total = agree + int((boxes_a == boxes_b).sum()), total + boxes_a.size
+        card = dict(fp32.card or {"input": {"name": fp32.input_name, "shape": [1, 3, fp32.size[1], fp32.size[0]]}})
+        if fp32.card is None:
+            card["normalization"] = {"mean": list(fp32.preprocess.mean), "std": list(fp32.preprocess.std),
+                                     "scale": fp32.preprocess.scale, "assumed": True}  # fmt: skip
+            card["classes"] = list(fp32.classes)
+        card["precision"] = "int8"
+        card["quantization"] = {
+            "tool": "onnxruntime.quantization.quantize_static",
+            "format": "QDQ",
+            "per_channel": per_channel,
+            "activation_type": "QInt8",
+            "weight_type": "QInt8",
+            "calibrate_method": "MinMax",
+            "pre_processed": pre_processed,
+            "calibration_data": str(calib_data),
+            "calibration_images": len(paths),
+            "source_model": model.name,
+            "max_abs_box_diff_vs_fp32": max(diffs),
+            "detected_class_agreement_vs_fp32": agree / total if total else None,
+        }
+        card["git_commit"] = git_commit()
+        write_json_atomic(card_tmp, card)
+        os.replace(tmp, out)
+        os.replace(card_tmp, card_path(out))
+    finally:
+        quiet.setLevel(level)
+        for path in (pre, tmp, card_tmp):
+            path.unlink(missing_ok=True)
+    return out
