@@ -262,7 +262,30 @@ def nav_throughput_table() -> str | None:
     return _table(["boxes from", "render size", "workers", "env steps/s"], rows) + _provenance(record)
 
 
+def edge_table() -> str | None:
+    record = _load("edge_bench")
+    if record is None:
+        return None
+    from edgenavmamba.edge.bench import markdown_table
+
+    return markdown_table(record) + _provenance(record)
+
+
+def int8_table() -> str | None:
+    record = _load("int8_accuracy")
+    if record is None:
+        return None
+    rows = [
+        [r["precision"], f"{r['file_mb']:.2f}", f"{r['map50']:.4f}", f"{r['map50_95']:.4f}"] for r in record["rows"]
+    ]
+    drop = record["drop"]
+    rows.append(["drop (fp32 - int8)", "", f"{drop['map50']:+.4f}", f"{drop['map50_95']:+.4f}"])
+    return _table(["student ONNX", "file MB", "mAP@0.5", "mAP@0.5:0.95"], rows) + _provenance(record)
+
+
 TABLES: dict[str, Callable[[], str | None]] = {
+    "int8": int8_table,
+    "edge": edge_table,
     "nav_throughput": nav_throughput_table,
     "shipped": shipped_table,
     "detection": detection_table,

@@ -25,14 +25,22 @@ class _RegisterWhenTimmLoads(importlib.abc.MetaPathFinder):
     def find_spec(self, name, path=None, target=None):
         if name != "timm":
             return None
+        # Look the real spec up with this hook out of the way; it stays installed until timm has
+        # actually been executed (a bare find_spec("timm") probe must not disarm it).
         sys.meta_path.remove(self)
-        spec = importlib.util.find_spec("timm")
+        try:
+            spec = importlib.util.find_spec("timm")
+        finally:
+            sys.meta_path.insert(0, self)
         if spec is None or spec.loader is None or not hasattr(spec.loader, "exec_module"):
             return spec
         loader_exec = spec.loader.exec_module
+        finder = self
 
         def exec_module(module) -> None:
             loader_exec(module)
+            if finder in sys.meta_path:
+                sys.meta_path.remove(finder)
             if "edgenavmamba.models" not in sys.modules:
                 _register_variants()
 

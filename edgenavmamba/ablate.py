@@ -54,7 +54,6 @@ class StudyConfig:
     data: str = "data/shapes"
     max_epochs: int = 30
     precision: str = "32-true"
-    runs_dir: str = "runs"
     image_size: int = 224
     latency_repeats: int = 50
     navigation: NavigationEval = field(default_factory=NavigationEval)
@@ -82,18 +81,30 @@ def load_study(path: str | Path) -> tuple[StudyConfig, Path]:
 # --------------------------------------------------------------------------------------------
 # Training
 # --------------------------------------------------------------------------------------------
+RUNS = Path("runs")  # where the shipped configs' loggers and checkpoints write
+
+
 def run_dir(study: StudyConfig, run: StudyRun) -> Path:
-    return Path(study.runs_dir) / run.name
+    return RUNS / run.name
+
+
+def _load_checkpoint(path: Path) -> dict:
+    import torch
+
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+        int(state["epoch"])
+    except Exception as error:  # a corrupt file fails in many ways inside torch.load
+        raise EdgeNavError(f"{path}: not a readable Lightning checkpoint ({type(error).__name__}); delete it "
+                           "to train that run again") from error  # fmt: skip
+    return state
 
 
 def epochs_done(checkpoint: Path) -> int:
     """Epochs a ``last.ckpt`` holds (0 when there is none)."""
     if not checkpoint.is_file():
         return 0
-    import torch
-
-    state = torch.load(checkpoint, map_location="cpu", weights_only=False)
-    return int(state["epoch"]) + 1
+    return int(_load_checkpoint(checkpoint)["epoch"]) + 1
 
 
 def max_epochs(study: StudyConfig, run: StudyRun) -> int:
@@ -142,11 +153,9 @@ def train_run(study: StudyConfig, run: StudyRun) -> bool:
 def training_time(folder: Path) -> float | None:
     """Seconds of fitting (training + validation) from the ``Timer`` callback's state in
     ``last.ckpt``; for runs without it, the span of their TensorBoard event files."""
-    import torch
-
     last = folder / "checkpoints" / "last.ckpt"
     if last.is_file():
-        callbacks = torch.load(last, map_location="cpu", weights_only=False).get("callbacks", {})
+        callbacks = _load_checkpoint(last).get("callbacks", {})
         for key, state in callbacks.items():
             if key.startswith("Timer"):
                 elapsed = state["time_elapsed"]
@@ -164,11 +173,10 @@ def training_time(folder: Path) -> float | None:
 def measure_run(study: StudyConfig, run: StudyRun) -> dict:
     """Every figure of one finished run (cached in ``runs/NAME/study_result.json``)."""
     import numpy as np
-    import torch
 
     from edgenavmamba.evaluate import evaluate
     from edgenavmamba.export import INPUT_NAME, onnx_session
-    from edgenavmamba.measure import latency_stats
+    from edgenavmamba.measure import latency_stats, write_json_atomic
     from edgenavmamba.models.profile import profile_model
     from edgenavmamba.training.callbacks import export_checkpoint
     from edgenavmamba.training.module import load_detector_checkpoint
@@ -177,13 +185,15 @@ def measure_run(study: StudyConfig, run: StudyRun) -> dict:
     image_size = study.image_size
     best = folder / "checkpoints" / "best.ckpt"
     stat = best.stat()
-    key = {"checkpoint": str(best), "mtime": stat.st_mtime, "size": stat.st_size}
-    key["navigation"] = asdict(study.navigation)
+    key = {"checkpoint": str(best), "mtime": stat.st_mtime, "size": stat.st_size, "data": study.data}
+    key.update(image_size=image_size, latency_repeats=study.latency_repeats, navigation=asdict(study.navigation))
     cache = folder / "study_result.json"
-    if cache.is_file():
+    try:
         cached = json.loads(cache.read_text())
         if cached.get("key") == key:
             return cached["row"]
+    except (OSError, ValueError):  # none yet, or unreadable: measure again
+        pass
 
     module = load_detector_checkpoint(best)
     variant = module.hparams.model
@@ -194,7 +204,7 @@ def measure_run(study: StudyConfig, run: StudyRun) -> dict:
     image = np.random.default_rng(0).standard_normal((1, 3, image_size, image_size)).astype(np.float32)
     latency = latency_stats(lambda: session.run(None, {INPUT_NAME: image}), repeats=study.latency_repeats)
     accuracy = evaluate(best, study.data, image_size)
-    checkpoint = torch.load(best, map_location="cpu", weights_only=False)
+    checkpoint = _load_checkpoint(best)
     row = {
         "name": run.name,
         "configs": run.configs,
@@ -214,7 +224,7 @@ def measure_run(study: StudyConfig, run: StudyRun) -> dict:
         "train_seconds": training_time(folder),
         "navigation": navigation_success(study.navigation, onnx_path, image_size),
     }
-    cache.write_text(json.dumps({"key": key, "row": row}, indent=2) + "\n")
+    write_json_atomic(cache, {"key": key, "row": row})
     return row
 
 
@@ -248,11 +258,16 @@ def run_study(
     out: str | Path = "benchmarks/results/ablations.json",
     plot: str | Path | None = "docs/ablations.png",
 ) -> Path:
-    """Train what is unfinished, measure every finished run, write the table (and the plot)."""
+    """Train what is unfinished, measure every finished run, write the table (and the plot).
+
+    With ``only``, the other runs' rows of an existing table at ``out`` are kept.
+    """
     from edgenavmamba.measure import write_results
 
     study, path = load_study(config)
     if nav_episodes is not None:
+        if nav_episodes < 1:
+            raise EdgeNavError(f"--nav-episodes must be at least 1, got {nav_episodes}")
         study.navigation.episodes = nav_episodes
     runs = study.runs
     if only:
@@ -264,11 +279,17 @@ def run_study(
     if train:  # all training first: measuring never holds up the next fit
         for run in runs:
             train_run(study, run)
-    rows = []
+    rows = {}
+    if only:  # keep the other runs' rows of an earlier table
+        try:
+            rows = {r["name"]: r for r in json.loads(Path(out).read_text())["rows"]}
+        except (OSError, ValueError, KeyError, TypeError):
+            rows = {}
     for run in runs:
         if (run_dir(study, run) / "checkpoints" / "best.ckpt").is_file():
             print(f"[{run.name}] measuring", flush=True)
-            rows.append(measure_run(study, run))
+            rows[run.name] = measure_run(study, run)
+    rows = [rows[r.name] for r in study.runs if r.name in rows]  # in the study's order
     payload = {
         "benchmark": "ablations",
         "study": str(path),

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from edgenavmamba import __version__
 from edgenavmamba.errors import EdgeNavError
+from edgenavmamba.weights import STUDENT_ONNX, policy_zip
 
 LIGHTNING_COMMANDS = {
     "fit": "train a detector (LightningCLI; --config FILE, see configs/)",
@@ -26,9 +27,19 @@ LIGHTNING_COMMANDS = {
 
 
 CONFIG_DIR = Path(__file__).parent / "configs"
-WEIGHTS_DIR = Path(__file__).parent / "weights"
 # The trained student that ships with the package (see edgenavmamba/weights/README.md).
-SHIPPED_DETECTOR = WEIGHTS_DIR / "edgenavmamba_student.onnx"
+SHIPPED_DETECTOR = STUDENT_ONNX
+
+
+def positive_int(text: str) -> int:
+    """An argparse type: an integer of at least 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
 
 
 def shipped_configs() -> list[str]:
@@ -240,7 +251,7 @@ def _add_export_args(parser: argparse.ArgumentParser) -> None:
         help="write an int8 ONNX (static QDQ, per-channel; from a .ckpt the fp32 export is quantized)",
     )
     parser.add_argument("--calib-data", default=None, help="--int8: YOLO dataset folder; its images/train calibrate")
-    parser.add_argument("--calib-images", type=int, default=64, help="--int8: calibration images (default 64)")
+    parser.add_argument("--calib-images", type=positive_int, default=64, help="--int8: calibration images (default 64)")
 
 
 def _run_export(args: argparse.Namespace) -> int:
@@ -326,9 +337,9 @@ def _add_bench_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--image-size", type=int, default=224, help="export size of .ckpt models and --variants")
     parser.add_argument("--int8", action="store_true", help="also each model's int8 copy (X_int8.onnx, or quantized)")
     parser.add_argument("--calib-data", default=None, help="--int8: YOLO dataset folder to quantize with")
-    parser.add_argument("--calib-images", type=int, default=64)
+    parser.add_argument("--calib-images", type=positive_int, default=64)
     parser.add_argument("--threads", type=int, nargs="+", default=None, help="default: 1 and all cores")
-    parser.add_argument("--repeats", type=int, default=50)
+    parser.add_argument("--repeats", type=positive_int, default=50)
     parser.add_argument("--warmup", type=int, default=5)
     parser.add_argument("--power", choices=["jetson", "rpi5"], default=None, help="read power on this device")
     parser.add_argument("--min-block-s", type=float, default=5.0, help="--power: seconds per model at least")
@@ -370,7 +381,9 @@ def _add_ablate_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", default="ablations/study.yaml", help="a study file (default: the shipped one)")
     parser.add_argument("--only", nargs="+", default=None, metavar="RUN", help="train and measure these runs only")
     parser.add_argument("--no-train", action="store_true", help="measure the runs that are trained; train nothing")
-    parser.add_argument("--nav-episodes", type=int, default=None, help="override the study's navigation episodes")
+    parser.add_argument(
+        "--nav-episodes", type=positive_int, default=None, help="override the study's navigation episodes"
+    )
     parser.add_argument("--out", default="benchmarks/results/ablations.json")
     parser.add_argument("--plot", default="docs/ablations.png", help="accuracy-latency plot ('' for none)")
 
@@ -403,7 +416,7 @@ def _add_navigate_args(parser: argparse.ArgumentParser) -> None:
         help="oracle (simulator boxes), onnx:PATH (exported detector) or ckpt:PATH "
         "(default: the shipped student, onnx:edgenavmamba/weights/edgenavmamba_student.onnx)",
     )
-    parser.add_argument("--episodes", type=int, default=200)
+    parser.add_argument("--episodes", type=positive_int, default=200)
     parser.add_argument("--seed", type=int, default=100_000, help="first episode seed (held out from training)")
     parser.add_argument("--image-size", type=int, default=None, help="render size (default 96; 224 with a detector)")
     parser.add_argument("--video", default=None, help="write a GIF of a successful episode here")
@@ -417,7 +430,7 @@ def _add_navigate_args(parser: argparse.ArgumentParser) -> None:
 def default_policy(scenario: str) -> Path:
     """This directory's ``runs/nav/SCENARIO/policy.zip`` if there is one, else the shipped policy."""
     local = Path("runs/nav") / scenario / "policy.zip"
-    return local if local.exists() else WEIGHTS_DIR / f"ppo_{scenario}.zip"
+    return local if local.exists() else policy_zip(scenario)
 
 
 def _run_navigate(args: argparse.Namespace) -> int:

@@ -28,11 +28,11 @@ from typing import Any
 import numpy as np
 
 from edgenavmamba.edge.detector import OnnxDetector
-from edgenavmamba.edge.pipeline import WEIGHTS_DIR
 from edgenavmamba.edge.power import POWER_KINDS, PowerSampler, idle_power_w, open_power_reader
 from edgenavmamba.edge.preprocess import MissingModelCardWarning
 from edgenavmamba.edge.session import card_path, load_card, onnx_session
 from edgenavmamba.errors import EdgeNavError
+from edgenavmamba.weights import WEIGHTS_DIR
 
 DEFAULT_OUT = Path("benchmarks/results/edge_bench.json")
 SHIPPED = ("edgenavmamba_teacher", "edgenavmamba_student")

@@ -26,6 +26,7 @@ from edgenavmamba.edge.policy import OnnxPolicy
 from edgenavmamba.edge.sources import frames
 from edgenavmamba.edge.state import box_state, state_size
 from edgenavmamba.errors import EdgeNavError
+from edgenavmamba.weights import STUDENT_ONNX, policy_onnx
 
 
 @dataclass
@@ -195,9 +196,8 @@ class EdgePipeline:
 # --------------------------------------------------------------------------------------------
 # edgenav run
 # --------------------------------------------------------------------------------------------
-WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
-DEFAULT_DETECTOR = WEIGHTS_DIR / "edgenavmamba_student.onnx"
-DEFAULT_POLICY = WEIGHTS_DIR / "ppo_three_boxes.onnx"
+DEFAULT_DETECTOR = STUDENT_ONNX
+DEFAULT_POLICY = policy_onnx("three_boxes")
 
 
 def default_model(path: str | None, default: Path, how: str) -> Path:

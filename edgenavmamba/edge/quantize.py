@@ -98,8 +98,13 @@ def quantize_int8(
     names and moved into place only when the quantized graph loads and runs, so a failure never
     replaces a good file.
     """
-    from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
-    from onnxruntime.quantization.shape_inference import quant_pre_process
+    try:
+        from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
+        from onnxruntime.quantization.shape_inference import quant_pre_process
+    except ImportError as error:  # onnxruntime's quantizer needs the onnx package, optional on devices
+        raise EdgeNavError(
+            f"int8 quantization needs the onnx package ({error.name} is missing); pip install onnx"
+        ) from error
 
     from edgenavmamba.measure import git_commit, write_json_atomic
 

@@ -65,12 +65,11 @@ def save_weights_checkpoint(module, out: Path, val_metrics: dict) -> Path:
     It keeps Lightning's ``state_dict`` / ``hyper_parameters`` layout, so
     :func:`~edgenavmamba.training.module.load_detector_checkpoint` reads it like a full one.
     """
-    from edgenavmamba.training.module import DetectorModule
+    from edgenavmamba.training.module import detector_hparams
 
-    allowed = DetectorModule.__init__.__code__.co_varnames
     payload = {
         "state_dict": {f"model.{k}": v.detach().cpu().clone() for k, v in module.model.state_dict().items()},
-        "hyper_parameters": {k: v for k, v in dict(module.hparams).items() if k in allowed},
+        "hyper_parameters": detector_hparams(dict(module.hparams)),
         "val_metrics": val_metrics,
         "git_commit": git_commit(),
     }

@@ -6,6 +6,7 @@ is exported, benchmarked and handed on. Training logic stays here; the zoo knows
 
 from __future__ import annotations
 
+import inspect
 from pathlib import Path
 from typing import Any
 
@@ -106,6 +107,12 @@ class DetectorModule(pl.LightningModule):
         return [p for p in self.parameters() if p.requires_grad]
 
 
+def detector_hparams(hparams: dict) -> dict:
+    """The hyperparameters a :class:`DetectorModule` takes (a student's KD settings dropped)."""
+    accepted = inspect.signature(DetectorModule.__init__).parameters
+    return {k: v for k, v in hparams.items() if k in accepted and k != "self"}
+
+
 def load_detector_checkpoint(path: str | Path) -> DetectorModule:
     """A trained :class:`DetectorModule` from a Lightning checkpoint, with a clear error otherwise."""
     path = Path(path)
@@ -120,8 +127,7 @@ def load_detector_checkpoint(path: str | Path) -> DetectorModule:
         state = checkpoint["state_dict"]
     except Exception as error:  # a corrupt file fails in many ways inside torch.load
         raise CheckpointError(f"{path}: not a readable Lightning checkpoint ({type(error).__name__})") from error
-    keep = {k: v for k, v in hparams.items() if k in DetectorModule.__init__.__code__.co_varnames}
-    module = DetectorModule(**keep)
+    module = DetectorModule(**detector_hparams(hparams))
     model_state = {k[len("model.") :]: v for k, v in state.items() if k.startswith("model.")}
     try:
         module.model.load_state_dict(model_state)

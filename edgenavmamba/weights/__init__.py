@@ -1,0 +1,22 @@
+"""The weights shipped with the package (see README.md here), by path.
+
+Only paths: importing this needs nothing beyond the standard library.
+"""
+
+from pathlib import Path
+
+WEIGHTS_DIR = Path(__file__).resolve().parent
+STUDENT_ONNX = WEIGHTS_DIR / "edgenavmamba_student.onnx"
+STUDENT_CKPT = WEIGHTS_DIR / "edgenavmamba_student.ckpt"
+TEACHER_ONNX = WEIGHTS_DIR / "edgenavmamba_teacher.onnx"
+TEACHER_CKPT = WEIGHTS_DIR / "edgenavmamba_teacher.ckpt"
+
+
+def policy_zip(scenario: str) -> Path:
+    """The shipped SB3 policy for a scenario."""
+    return WEIGHTS_DIR / f"ppo_{scenario}.zip"
+
+
+def policy_onnx(scenario: str) -> Path:
+    """The shipped policy's action logits as ONNX, for the edge runtime."""
+    return WEIGHTS_DIR / f"ppo_{scenario}.onnx"
