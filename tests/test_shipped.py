@@ -1,0 +1,47 @@
+"""The weights that ship with the package: present, described by their cards, and used by default."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import onnxruntime as ort
+import torch
+
+from edgenavmamba.cli import main
+from edgenavmamba.training.module import load_detector_checkpoint
+from edgenavmamba.weights import STUDENT_CKPT, STUDENT_ONNX, TEACHER_CKPT, TEACHER_ONNX
+
+
+def test_the_student_and_teacher_ship_with_model_cards() -> None:
+    for path in (STUDENT_ONNX, STUDENT_CKPT, TEACHER_ONNX, TEACHER_CKPT):
+        card = json.loads(path.with_name(path.name + ".json").read_text())
+        assert card["classes"] == ["red", "blue", "black"] and card["input"]["shape"] == [1, 3, 224, 224]
+        assert card["val_metrics"]["val/map50"] > 0.5, f"{path.name}: trained weights"
+    assert json.loads(Path(f"{STUDENT_ONNX}.json").read_text())["variant"] == "edgenavmamba_student"
+    assert STUDENT_CKPT.stat().st_size < 4e6, "weights only: no optimizer state"
+
+
+def test_the_shipped_onnx_student_matches_its_checkpoint() -> None:
+    module = load_detector_checkpoint(STUDENT_CKPT)
+    image = torch.randn(1, 3, 224, 224, generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        expected = module.model(image).numpy()
+    session = ort.InferenceSession(str(STUDENT_ONNX), providers=["CPUExecutionProvider"])
+    np.testing.assert_allclose(session.run(None, {"images": image.numpy()})[0], expected, atol=1e-4)
+
+
+def test_navigate_defaults_to_the_shipped_student(tmp_path: Path, monkeypatch, capsys) -> None:
+    monkeypatch.chdir(tmp_path)  # from any directory
+    assert main(["navigate", "--scenario", "three_boxes", "--episodes", "1", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["detector"] == f"onnx:{STUDENT_ONNX}" and result["episodes"] == 1
+
+
+def test_evaluate_defaults_to_the_shipped_student(tmp_path: Path, capsys) -> None:
+    from edgenavmamba.data.generate import GenerateConfig, generate_dataset
+
+    data = tmp_path / "shapes"
+    generate_dataset(data, GenerateConfig(num_images=10, image_size=224, seed=4), workers=1, progress=False)
+    assert main(["evaluate", "--data", str(data), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["weights"] == str(STUDENT_ONNX) and 0.0 <= result["map50_95"] <= result["map50"] <= 1.0
