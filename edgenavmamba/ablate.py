@@ -6,7 +6,8 @@ every finished run the same way:
 
 * params, fp32 size, MACs without and with the scan;
 * mAP@0.5 and mAP@0.5:0.95 (and per class) of ``best.ckpt`` on the data's val split;
-* onnxruntime latency, one thread, p50, of the exported best model;
+* onnxruntime latency, one thread, p50, of the exported best model (all runs timed round-robin in
+  one process, so their ratios are comparable);
 * goal-navigation success with that detector in the loop: the same policy, the same episode seeds.
 
 Measurements are cached beside each run (``study_result.json``, keyed by the checkpoint), so a
@@ -172,11 +173,8 @@ def training_time(folder: Path) -> float | None:
 
 def measure_run(study: StudyConfig, run: StudyRun) -> dict:
     """Every figure of one finished run (cached in ``runs/NAME/study_result.json``)."""
-    import numpy as np
-
     from edgenavmamba.evaluate import evaluate
-    from edgenavmamba.export import INPUT_NAME, onnx_session
-    from edgenavmamba.measure import latency_stats, write_json_atomic
+    from edgenavmamba.measure import write_json_atomic
     from edgenavmamba.models.profile import profile_model
     from edgenavmamba.training.callbacks import export_checkpoint
     from edgenavmamba.training.module import load_detector_checkpoint
@@ -200,9 +198,6 @@ def measure_run(study: StudyConfig, run: StudyRun) -> dict:
     profile = profile_model(module.model, variant, (image_size, image_size))
     onnx_path = folder / "study" / f"{variant}.onnx"
     export_checkpoint(best, onnx_path, "onnx", image_size)
-    session = onnx_session(onnx_path, threads=1)
-    image = np.random.default_rng(0).standard_normal((1, 3, image_size, image_size)).astype(np.float32)
-    latency = latency_stats(lambda: session.run(None, {INPUT_NAME: image}), repeats=study.latency_repeats)
     accuracy = evaluate(best, study.data, image_size)
     checkpoint = _load_checkpoint(best)
     row = {
@@ -215,7 +210,6 @@ def measure_run(study: StudyConfig, run: StudyRun) -> dict:
         "size_mb": profile.size_mb,
         "macs_no_scan": profile.macs_no_scan,
         "macs_with_scan": profile.macs_with_scan,
-        "latency_ms_p50": latency["p50_ms"],
         "map50": accuracy["map50"],
         "map50_95": accuracy["map50_95"],
         "per_class": accuracy["per_class"],
@@ -290,6 +284,7 @@ def run_study(
             print(f"[{run.name}] measuring", flush=True)
             rows[run.name] = measure_run(study, run)
     rows = [rows[r.name] for r in study.runs if r.name in rows]  # in the study's order
+    time_side_by_side(study, rows)
     payload = {
         "benchmark": "ablations",
         "study": str(path),
@@ -306,6 +301,25 @@ def run_study(
     if plot and rows:
         plot_accuracy_latency(rows, Path(plot))
     return written
+
+
+def time_side_by_side(study: StudyConfig, rows: list[dict]) -> None:
+    """Time every row's ONNX export again, one thread, round-robin in this one process, so that the
+    latencies in the table are comparable (runs measured at different times meet different noise)."""
+    import numpy as np
+
+    from edgenavmamba.export import INPUT_NAME, onnx_session
+    from edgenavmamba.measure import round_robin
+
+    image = np.random.default_rng(0).standard_normal((1, 3, study.image_size, study.image_size)).astype(np.float32)
+    runners = {}
+    for row in rows:
+        session = onnx_session(RUNS / row["name"] / "study" / f"{row['variant']}.onnx", threads=1)
+        runners[row["name"]] = lambda session=session: session.run(None, {INPUT_NAME: image})
+    stats = round_robin(runners, study.latency_repeats)
+    for row in rows:
+        row["latency_ms_p50"], row["latency_ms_p90"] = stats[row["name"]]["p50_ms"], stats[row["name"]]["p90_ms"]
+        row["latency_timing"] = f"round-robin over {len(rows)} runs, {study.latency_repeats} rounds"
 
 
 def plot_accuracy_latency(rows: list[dict], out: Path) -> Path:

@@ -51,6 +51,7 @@ def export_onnx(
     model = model.eval()
     image = torch.randn(1, 3, *input_size, generator=torch.Generator().manual_seed(seed))
     fd, tmp_name = tempfile.mkstemp(suffix=".onnx", dir=path.parent)
+    os.fchmod(fd, 0o644)  # mkstemp's 0600 would follow the file into the package
     os.close(fd)
     tmp = Path(tmp_name)
     try:

@@ -144,6 +144,7 @@ def write_json_atomic(path: str | os.PathLike, payload: object) -> Path:
     """Write ``payload`` as indented JSON through a temporary file, so a crash never leaves half a file."""
     path = Path(path)
     fd, tmp = tempfile.mkstemp(suffix=".json", dir=path.parent, prefix=".partial.")
+    os.fchmod(fd, 0o644)  # mkstemp's 0600 would follow the file into the package
     try:
         with os.fdopen(fd, "w") as f:
             json.dump(payload, f, indent=2)

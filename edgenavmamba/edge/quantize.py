@@ -80,8 +80,23 @@ def _reader(paths: list[Path], detector: OnnxDetector):
 
 def _temp_path(folder: Path, suffix: str) -> Path:
     fd, name = tempfile.mkstemp(suffix=suffix, dir=folder, prefix=".partial.")
+    os.fchmod(fd, 0o644)  # mkstemp's 0600 would follow the file into the package
     os.close(fd)
     return Path(name)
+
+
+QUANTIZED_OP_TYPES = ("Conv", "MatMul", "Gemm")
+
+
+def depthwise_convs(model: str | os.PathLike) -> list[str]:
+    """Names of the grouped (depthwise) Conv nodes: onnxruntime's int8 kernels for them are slower
+    than its float ones, so they stay float."""
+    import onnx
+
+    graph = onnx.load(str(model), load_external_data=False).graph
+    return [
+        n.name for n in graph.node if n.op_type == "Conv" and any(a.name == "group" and a.i > 1 for a in n.attribute)
+    ]
 
 
 def quantize_int8(
@@ -90,8 +105,13 @@ def quantize_int8(
     calib_data: str | os.PathLike,
     num_images: int = DEFAULT_CALIBRATION_IMAGES,
     per_channel: bool = True,
+    op_types: tuple[str, ...] = QUANTIZED_OP_TYPES,
 ) -> Path:
     """Write an int8 QDQ copy of the fp32 detector ``model`` to ``out``, with its model card beside it.
+
+    Only ``op_types`` are quantized (convolutions and matrix products by default), and depthwise
+    convolutions stay float: the scan's many elementwise ops would each gain a quantize /
+    dequantize pair, which costs more than it saves and compounds rounding through the recurrence.
 
     The card is the fp32 one plus ``precision: int8`` and a ``quantization`` record (calibration
     images, and the largest difference from fp32 on them). Both files are written to temporary
@@ -137,6 +157,8 @@ def quantize_int8(
                 activation_type=QuantType.QInt8,
                 weight_type=QuantType.QInt8,
                 calibrate_method=CalibrationMethod.MinMax,
+                op_types_to_quantize=list(op_types),
+                nodes_to_exclude=depthwise_convs(source),
             )
         quiet.setLevel(level)
         with warnings.catch_warnings():  # the card is written below
@@ -164,6 +186,8 @@ def quantize_int8(
             "activation_type": "QInt8",
             "weight_type": "QInt8",
             "calibrate_method": "MinMax",
+            "op_types_quantized": list(op_types),
+            "depthwise_convs_kept_float": True,
             "pre_processed": pre_processed,
             "calibration_data": str(calib_data),
             "calibration_images": len(paths),
