@@ -58,7 +58,11 @@ def test_a_tiny_study_trains_measures_and_resumes(tmp_path: Path, monkeypatch) -
     stamp = best.stat().st_mtime
     assert main(["ablate", "--config", str(study), "--out", str(out), "--plot", ""]) == 0
     assert best.stat().st_mtime == stamp
-    assert json.loads(out.read_text())["rows"] == record["rows"]
+
+    def measured(rows: list[dict]) -> list[dict]:  # latencies are timed afresh on every call
+        return [{k: v for k, v in row.items() if not k.startswith("latency")} for row in rows]
+
+    assert measured(json.loads(out.read_text())["rows"]) == measured(record["rows"])
 
 
 def test_study_errors_are_one_line(tmp_path: Path, capsys) -> None:
