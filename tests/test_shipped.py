@@ -41,7 +41,9 @@ def test_evaluate_defaults_to_the_shipped_student(tmp_path: Path, capsys) -> Non
     from edgenavmamba.data.generate import GenerateConfig, generate_dataset
 
     data = tmp_path / "shapes"
-    generate_dataset(data, GenerateConfig(num_images=10, image_size=224, seed=4), workers=1, progress=False)
+    generate_dataset(
+        data, GenerateConfig(num_images=12, image_size=224, seed=4, val_fraction=0.5), workers=1, progress=False
+    )
     assert main(["evaluate", "--data", str(data), "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["weights"] == str(STUDENT_ONNX) and 0.0 <= result["map50_95"] <= result["map50"] <= 1.0
