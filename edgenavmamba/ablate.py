@@ -17,7 +17,6 @@ re-run only measures what changed. The table goes to ``benchmarks/results/ablati
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import time
@@ -329,6 +328,8 @@ def plot_accuracy_latency(rows: list[dict], out: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from edgenavmamba.measure import atomic_output
+
     figure, axes = plt.subplots(figsize=(6.5, 4.5), dpi=120)
     for row in rows:
         axes.scatter(row["latency_ms_p50"], row["map50_95"], s=row["params"] / 5e3, alpha=0.6)
@@ -339,8 +340,7 @@ def plot_accuracy_latency(rows: list[dict], out: Path) -> Path:
     axes.grid(alpha=0.3)
     figure.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".partial.{out.name}")
-    figure.savefig(tmp, format="png")
+    with atomic_output(out) as tmp:
+        figure.savefig(tmp, format="png")
     plt.close(figure)
-    os.replace(tmp, out)
     return out

@@ -6,6 +6,7 @@ README can be traced back to the run that produced it.
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import json
 import os
@@ -15,7 +16,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -138,6 +139,19 @@ def write_results(path: str | os.PathLike, payload: dict) -> Path:
         **payload,
     }
     return write_json_atomic(path, record)
+
+
+@contextlib.contextmanager
+def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
+    """A temporary path beside ``path`` (same name, ``.partial.`` in front, so writers that go by
+    the suffix still work); it replaces ``path`` only when the block ends without an error."""
+    path = Path(path)
+    tmp = path.with_name(f".partial.{path.name}")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def write_json_atomic(path: str | os.PathLike, payload: object) -> Path:

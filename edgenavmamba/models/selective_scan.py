@@ -175,7 +175,8 @@ def _chunked_states(decay: Tensor, drive: Tensor, inplace: bool = False) -> Tens
 
 
 def _previous_position(x: Tensor) -> Tensor:
-    """``x`` one sequence position later (position ``j * chunk + k`` takes ``x`` at the one before; zero first)."""
+    """``x`` shifted one sequence position on: position ``j * chunk + k`` holds ``x`` at the position
+    before it (zero at the first)."""
     last_of_previous_chunk = _shift_chunks(x[-1:], 1, 0.0)
     return torch.cat([last_of_previous_chunk, x[:-1]], dim=0)
 

@@ -3,7 +3,6 @@ a model card JSON beside it."""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import lightning.pytorch as pl
@@ -11,7 +10,7 @@ import torch
 
 from edgenavmamba.data.datamodule import IMAGENET_MEAN, IMAGENET_STD
 from edgenavmamba.export import export_onnx
-from edgenavmamba.measure import git_commit, write_json_atomic
+from edgenavmamba.measure import atomic_output, git_commit, write_json_atomic
 from edgenavmamba.models.profile import profile_model
 
 
@@ -52,9 +51,8 @@ def export_model(module, out: Path, fmt: str, image_size: int, val_metrics: dict
         save_weights_checkpoint(module, out, val_metrics)
     else:
         program = torch.export.export(model, (torch.zeros(1, 3, image_size, image_size),))
-        tmp = out.with_name(f".partial.{out.name}")  # torch.export.save wants the .pt2 suffix
-        torch.export.save(program, tmp)
-        os.replace(tmp, out)
+        with atomic_output(out) as tmp:  # keeps the .pt2 suffix torch.export.save wants
+            torch.export.save(program, tmp)
     write_json_atomic(out.with_name(out.name + ".json"), card)
     return out
 
@@ -73,9 +71,8 @@ def save_weights_checkpoint(module, out: Path, val_metrics: dict) -> Path:
         "val_metrics": val_metrics,
         "git_commit": git_commit(),
     }
-    tmp = out.with_name(f".partial.{out.name}")
-    torch.save(payload, tmp)
-    os.replace(tmp, out)
+    with atomic_output(out) as tmp:
+        torch.save(payload, tmp)
     return out
 
 
