@@ -1,9 +1,11 @@
 """Navigation success per scenario: SB3's last-100-training-episodes rate, and held-out episodes.
 
-    python benchmarks/navigation.py --scenarios three_boxes     # policies from runs/nav/SCENARIO/
+    python benchmarks/navigation.py --detectors onnx:edgenavmamba/weights/edgenavmamba_student.onnx oracle
 
-Writes benchmarks/results/navigation.json and docs/success_rate.png (success against timesteps,
-like the paper's Fig. 8) from each run's SB3 progress.csv.
+Policies come from runs/nav/SCENARIO/ (``edgenav navigate train``). Writes
+benchmarks/results/navigation.json (with each run's PPO wall time), docs/success_rate.png
+(success against timesteps, like the paper's Fig. 8, from the runs' TensorBoard logs) and
+docs/three_boxes.gif (a successful three-box episode with the first detector's boxes).
 """
 
 from __future__ import annotations
@@ -12,10 +14,8 @@ import argparse
 import time
 from pathlib import Path
 
-from edgenavmamba.envs.navigation import make_goal_env
 from edgenavmamba.measure import write_results
-from edgenavmamba.navigation.providers import make_provider
-from edgenavmamba.navigation.rollout import run_episodes
+from edgenavmamba.navigation.rollout import EpisodeSetup, run_episodes_parallel, write_episode_gif
 from edgenavmamba.navigation.train import load_policy
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -33,6 +33,18 @@ def training_curve(run: Path) -> list[tuple[int, float]]:
         if "rollout/success_rate" in accumulator.Tags()["scalars"]:
             points.update({e.step: e.value for e in accumulator.Scalars("rollout/success_rate")})
     return sorted(points.items())
+
+
+def ppo_wall_seconds(run: Path) -> float:
+    """Training wall time: the last ``time/time_elapsed`` of each log segment (first run and resumes)."""
+    import csv
+
+    total = 0.0
+    for progress in (run / "logs").rglob("progress.csv"):
+        rows = csv.DictReader(progress.open())
+        elapsed = [float(row["time/time_elapsed"]) for row in rows if row["time/time_elapsed"]]
+        total += max(elapsed, default=0.0)
+    return total
 
 
 def plot(curves: dict[str, list[tuple[int, float]]], out: Path) -> None:
@@ -61,6 +73,8 @@ def main() -> None:
     parser.add_argument("--detectors", nargs="+", default=["oracle"], help="oracle and/or onnx:PATH")
     parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument("--seed", type=int, default=100_000)
+    parser.add_argument("--workers", type=int, default=2, help="episode processes (same result for any)")
+    parser.add_argument("--actions", choices=["argmax", "sampled", "both"], default="argmax")
     parser.add_argument("--video", type=Path, default=ROOT / "docs" / "three_boxes.gif")
     parser.add_argument("--out", type=Path, default=RESULTS / "navigation.json")
     args = parser.parse_args()
@@ -71,27 +85,34 @@ def main() -> None:
         curves[scenario] = curve
         policy = load_policy(run / "policy.zip")
         for detector in args.detectors:
-            size = 96 if detector == "oracle" else 224
-            env = make_goal_env(scenario, image_size=(size, size), provider=make_provider(detector))
-            start = time.perf_counter()
-            result = run_episodes(policy, env, args.episodes, args.seed)
-            env.close()
-            if scenario == "three_boxes" and detector == args.detectors[0]:
-                # The GIF at 224 px, for people to look at: the first success of the first episodes.
-                env = make_goal_env(scenario, image_size=(224, 224), provider=make_provider(detector))
-                run_episodes(policy, env, 10, args.seed, args.video, progress=False)
-                env.close()
-            rows.append(
-                {
-                    "scenario": scenario,
-                    "detector": detector,
-                    "timesteps": policy.num_timesteps,
-                    "training_success_last_100": curve[-1][1] if curve else None,
-                    "eval_wall_s": time.perf_counter() - start,
-                    **result,
-                }
-            )
-            print(f"{scenario} / {detector}: {result['success_rate']:.1%} over {args.episodes} episodes")
+            modes = {"argmax": (False,), "sampled": (True,), "both": (False, True)}[args.actions]
+            for sampled in modes:
+                size = 96 if detector == "oracle" else 224
+                setup = EpisodeSetup(str(run / "policy.zip"), scenario, detector, size)
+                start = time.perf_counter()
+                result = run_episodes_parallel(setup, args.episodes, args.seed, args.workers, deterministic=not sampled)
+                wall = time.perf_counter() - start
+                if scenario == "three_boxes" and detector == args.detectors[0] and not sampled:
+                    # The GIF at 224 px, for people to look at.
+                    gif = EpisodeSetup(setup.policy, scenario, detector, 224)
+                    gif_policy, env = gif.build()
+                    write_episode_gif(gif_policy, env, result["first_success_seed"] or args.seed, args.video)
+                    env.close()
+                rows.append(
+                    {
+                        "scenario": scenario,
+                        "detector": detector,
+                        "actions": "sampled" if sampled else "argmax",
+                        "timesteps": policy.num_timesteps,
+                        "training_success_last_100": curve[-1][1] if curve else None,
+                        "ppo_wall_s": ppo_wall_seconds(run),
+                        "eval_workers": args.workers,
+                        "eval_wall_s": wall,
+                        **result,
+                    }
+                )
+                mode = "sampled" if sampled else "argmax"
+                print(f"{scenario} / {detector} / {mode}: {result['success_rate']:.1%} over {args.episodes} episodes")
     plot(curves, ROOT / "docs" / "success_rate.png")
     write_results(args.out, {"benchmark": "navigation", "rows": rows})
     print(f"wrote {args.out}")

@@ -420,6 +420,10 @@ def _add_navigate_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=100_000, help="first episode seed (held out from training)")
     parser.add_argument("--image-size", type=int, default=None, help="render size (default 96; 224 with a detector)")
     parser.add_argument("--video", default=None, help="write a GIF of a successful episode here")
+    parser.add_argument("--workers", type=positive_int, default=1, help="episode processes (same result for any)")
+    parser.add_argument(
+        "--stochastic", action="store_true", help="sample actions (seeded per episode) instead of the argmax"
+    )
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--config", default=None, help="train: a nav config (default nav/SCENARIO.yaml)")
     parser.add_argument("--out", default=None, help="train: output folder (default runs/nav/SCENARIO)")
@@ -447,25 +451,24 @@ def _run_navigate(args: argparse.Namespace) -> int:
         path = train_policy(config, args.out or f"runs/nav/{config.scenario}")
         print(f"wrote {path}")
         return 0
-    from edgenavmamba.envs.navigation import make_goal_env
     from edgenavmamba.navigation.providers import make_provider
-    from edgenavmamba.navigation.rollout import run_episodes
+    from edgenavmamba.navigation.rollout import EpisodeSetup, run_episodes_parallel
     from edgenavmamba.navigation.train import load_policy
 
-    policy = load_policy(args.policy or default_policy(args.scenario))
+    policy_path = args.policy or default_policy(args.scenario)
+    policy = load_policy(policy_path)
     if args.export_onnx:
         from edgenavmamba.navigation.train import export_policy_onnx
 
         print(f"wrote {export_policy_onnx(policy, args.export_onnx)}")
         return 0
     detector = args.detector or f"onnx:{SHIPPED_DETECTOR}"
+    make_provider(detector)  # a bad detector fails here, in one line, not inside a worker
     size = args.image_size or (96 if detector == "oracle" else 224)
-    env = make_goal_env(args.scenario, image_size=(size, size), provider=make_provider(detector))
-    try:
-        result = run_episodes(policy, env, args.episodes, args.seed, args.video)
-    finally:
-        env.close()
-    result = {"scenario": args.scenario, "detector": detector, **result}
+    setup = EpisodeSetup(str(policy_path), args.scenario, detector, size)
+    result = run_episodes_parallel(setup, args.episodes, args.seed, args.workers, args.video,
+                                   deterministic=not args.stochastic)  # fmt: skip
+    result = {"scenario": args.scenario, "detector": detector, "stochastic": args.stochastic, **result}
     if args.json:
         print(json.dumps(result, indent=2))
     else:

@@ -92,3 +92,13 @@ def test_the_shipped_three_box_policy_runs_from_any_directory(tmp_path: Path, mo
     args = ["navigate", "--scenario", "three_boxes", "--episodes", "2", "--detector", "oracle", "--image-size", "48"]
     assert main([*args, "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["episodes"] == 2
+
+
+def test_worker_processes_and_sampled_actions_give_the_same_result(policy: Path) -> None:
+    from edgenavmamba.navigation.rollout import EpisodeSetup, run_episodes_parallel
+
+    setup = EpisodeSetup(str(policy / "policy.zip"), "one_box", "oracle", image_size=32)
+    for deterministic in (True, False):
+        alone = run_episodes_parallel(setup, 4, 50, workers=1, progress=False, deterministic=deterministic)
+        split = run_episodes_parallel(setup, 4, 50, workers=2, progress=False, deterministic=deterministic)
+        assert alone == split and alone["episodes"] == 4

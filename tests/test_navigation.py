@@ -8,7 +8,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from edgenavmamba.envs import BoxSpec, SceneSpec
-from edgenavmamba.envs.navigation import FORWARD, LEFT, RIGHT, BoxStateWrapper, GoalBoxEnv, Rewards
+from edgenavmamba.envs.navigation import FORWARD, LEFT, RIGHT, BoxStateWrapper, GoalBoxEnv, Rewards, make_goal_env
 
 ZERO = Rewards(**{name: 0.0 for name in Rewards.__dataclass_fields__})
 CUBE = (0.8, 0.8, 0.8)
@@ -163,3 +163,22 @@ def test_registered_envs_pass_gymnasiums_checker(name: str) -> None:
         assert state.shape == (18,) and len(info["boxes"]) <= {"OneBox": 1, "TwoBoxes": 2, "ThreeBoxes": 3}[name]
     finally:
         env.close()
+
+
+def test_the_oracle_state_skips_the_rgb_render_and_changes_nothing() -> None:
+    env = make_goal_env("three_boxes", image_size=(48, 48))
+    assert env.unwrapped.render_observations is False  # the oracle reads the simulator
+    actions = np.random.default_rng(0).integers(0, 3, 40)
+    runs = []
+    for render in (True, False):
+        env.unwrapped.render_observations = render
+        state, _ = env.reset(seed=5)
+        trace = [state]
+        for action in actions:
+            state, reward, terminated, truncated, _ = env.step(int(action))
+            trace += [state, reward]
+            if terminated or truncated:
+                break
+        runs.append(trace)
+    env.close()
+    assert all(np.array_equal(a, b) for a, b in zip(*runs, strict=True))

@@ -90,6 +90,9 @@ class GoalBoxEnv(BoxRoomEnv):
         self.rewards = rewards
         self.goal_index = 0
         self.render_mode = render_mode
+        # False while a provider reads boxes from the simulator: step() then skips the RGB render
+        # (about 45% of a step at 96 px) and returns a blank frame.
+        self.render_observations = True
         super().__init__(image_size=image_size, scene_sampler=self._sample_scene, domain_rand=domain_rand,
                          max_episode_steps=max_episode_steps)  # fmt: skip
         self.action_space = spaces.Discrete(len(ACTIONS))
@@ -168,12 +171,15 @@ class GoalBoxEnv(BoxRoomEnv):
             outcome = "timeout"
         self.last_action = action
         return (
-            self.render_obs(),
+            self.render_obs() if self.render_observations else self._blank_frame(),
             float(reward),
             outcome in ("goal", "wrong_box", "wall"),
             truncated,
             self._info(outcome),
         )
+
+    def _blank_frame(self) -> np.ndarray:
+        return np.zeros(self.observation_space.shape, self.observation_space.dtype)  # new each step, as gym asks
 
     def _info(self, outcome: str | None) -> dict:
         width, height = self.obs_fb.width, self.obs_fb.height
@@ -205,6 +211,8 @@ class OracleBoxes:
         seed: seeds the noise.
     """
 
+    needs_image = False  # it reads ``info["boxes"]``, so the env may skip its RGB render
+
     def __init__(self, num_classes: int = len(CLASS_NAMES), noise_std: float = 0.0, dropout: float = 0.0, seed=None):
         self.num_classes, self.noise_std, self.dropout = num_classes, noise_std, dropout
         self.rng = np.random.default_rng(seed)
@@ -231,7 +239,8 @@ class BoxStateWrapper(gym.Wrapper):
 
     First visibility (+0.1) is paid once per episode, when the state first shows the goal. The
     exploration bonuses (+0.01 forward, +0.005 turn) are paid when the agent acts on a state that
-    does not show the goal.
+    does not show the goal. A provider with ``needs_image = False`` (the oracle) turns the env's
+    RGB render off; a detector keeps it.
     """
 
     def __init__(self, env: GoalBoxEnv, provider: BoxProvider | None = None) -> None:
@@ -241,6 +250,7 @@ class BoxStateWrapper(gym.Wrapper):
         size = 5 * self.num_classes + self.num_actions
         self.observation_space = spaces.Box(0.0, 1.0, (size,), np.float32)
         self.rewards: Rewards = env.unwrapped.rewards
+        env.unwrapped.render_observations = getattr(self.provider, "needs_image", True)
 
     def _state(self, boxes: np.ndarray, action: int | None) -> np.ndarray:
         return box_state(boxes, self.goal, action, self.num_actions)

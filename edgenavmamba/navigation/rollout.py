@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 from collections import Counter
+from concurrent.futures import as_completed
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -29,40 +31,150 @@ def side_by_side(agent_view: np.ndarray, top_view: np.ndarray, boxes: np.ndarray
     return frame
 
 
-def run_episodes(policy, env, episodes: int, seed: int, video: str | Path | None = None, progress: bool = True) -> dict:
-    """Play ``episodes`` episodes with seeds ``seed, seed + 1, ...``; deterministic actions.
+@dataclass(frozen=True)
+class EpisodeSetup:
+    """What a process needs to play evaluation episodes: picklable, so worker processes rebuild it."""
+
+    policy: str
+    scenario: str = "three_boxes"
+    detector: str = "oracle"  # oracle, onnx:PATH or ckpt:PATH
+    image_size: int = 96
+
+    def build(self):
+        """``(policy, env)``: the SB3 policy and a :class:`BoxStateWrapper` env with the detector."""
+        from edgenavmamba.envs.navigation import make_goal_env
+        from edgenavmamba.navigation.providers import make_provider
+        from edgenavmamba.navigation.train import load_policy
+
+        env = make_goal_env(self.scenario, image_size=(self.image_size,) * 2, provider=make_provider(self.detector))
+        return load_policy(self.policy), env
+
+
+def play_episode(policy, env, seed: int, deterministic: bool = True, record: bool = False):
+    """One episode from ``env.reset(seed=seed)``: ``(outcome, steps, frames or None)``.
+
+    Sampled actions (``deterministic=False``) draw from torch's generator seeded with ``seed``, so
+    an episode is the same whichever process plays it.
+    """
+    import torch
+
+    if not deterministic:
+        torch.manual_seed(seed)
+    raw, frames = env.unwrapped, [] if record else None
+    state, info = env.reset(seed=seed)
+    done, steps = False, 0
+    while not done:
+        if record:
+            frames.append(side_by_side(raw.render_obs(), raw.render_top_view(), env.boxes, env.goal))
+        action, _ = policy.predict(state, deterministic=deterministic)
+        state, _, terminated, truncated, info = env.step(int(action))
+        steps += 1
+        done = terminated or truncated
+    return info["outcome"], steps, frames
+
+
+def run_episodes(
+    policy,
+    env,
+    episodes: int,
+    seed: int,
+    video: str | Path | None = None,
+    progress: bool = True,
+    deterministic: bool = True,
+) -> dict:
+    """Play ``episodes`` episodes with seeds ``seed, seed + 1, ...`` in this process.
 
     ``env`` is a :class:`~edgenavmamba.envs.navigation.BoxStateWrapper`. With ``video``, the first
-    successful episode (else the first one) is written as a GIF.
+    successful episode (else the first one) is played again and written as a GIF.
     """
     from tqdm import tqdm
 
-    outcomes: Counter[str] = Counter()
-    lengths, frames_kept = [], None
-    raw = env.unwrapped
-    for episode in tqdm(range(episodes), desc="episodes", disable=not progress):
-        state, info = env.reset(seed=seed + episode)
-        frames, done, steps = [], False, 0
-        while not done:
-            if video is not None:
-                frames.append(side_by_side(raw.render_obs(), raw.render_top_view(), env.boxes, env.goal))
-            action, _ = policy.predict(state, deterministic=True)
-            state, _, terminated, truncated, info = env.step(int(action))
-            steps += 1
-            done = terminated or truncated
-        outcomes[info["outcome"]] += 1
-        lengths.append(steps)
-        if video is not None and (frames_kept is None or (info["is_success"] and not frames_kept[1])):
-            frames_kept = (frames, info["is_success"])
-    if video is not None and frames_kept:
-        from PIL import Image
+    seeds = range(seed, seed + episodes)
+    bar = tqdm(seeds, desc="episodes", disable=not progress)
+    played = [play_episode(policy, env, s, deterministic)[:2] for s in bar]
+    if video is not None:
+        write_episode_gif(policy, env, _first_success(played, seed), video, deterministic)
+    return summarize(played, seed)
 
-        images = [Image.fromarray(f) for f in frames_kept[0]]
-        images[0].save(video, save_all=True, append_images=images[1:], duration=100, loop=0)
+
+_worker: tuple | None = None  # (policy, env) of this worker process
+
+
+def _start_worker(setup: EpisodeSetup) -> None:
+    import torch
+
+    global _worker
+    torch.set_num_threads(1)
+    _worker = setup.build()
+
+
+def _play_in_worker(seed: int, deterministic: bool) -> tuple[str, int]:
+    return play_episode(*_worker, seed, deterministic)[:2]
+
+
+def run_episodes_parallel(
+    setup: EpisodeSetup,
+    episodes: int,
+    seed: int,
+    workers: int = 2,
+    video: str | Path | None = None,
+    progress: bool = True,
+    deterministic: bool = True,
+) -> dict:
+    """:func:`run_episodes` over ``workers`` processes, one env each (MiniWorld's display lists
+    allow one env per process); the same seeds give the same result for any number of workers."""
+    if workers <= 1:
+        policy, env = setup.build()
+        try:
+            return run_episodes(policy, env, episodes, seed, video, progress, deterministic)
+        finally:
+            env.close()
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from tqdm import tqdm
+
+    seeds = list(range(seed, seed + episodes))
+    context = multiprocessing.get_context("forkserver")  # fork deadlocks once a GL context exists
+    with ProcessPoolExecutor(workers, mp_context=context, initializer=_start_worker, initargs=(setup,)) as pool:
+        futures = [pool.submit(_play_in_worker, s, deterministic) for s in seeds]
+        for _ in tqdm(as_completed(futures), total=episodes, desc="episodes", disable=not progress):
+            pass
+        played = [future.result() for future in futures]
+    if video is not None:
+        policy, env = setup.build()
+        try:
+            write_episode_gif(policy, env, _first_success(played, seed), video, deterministic)
+        finally:
+            env.close()
+    return summarize(played, seed)
+
+
+def _first_success(played: list[tuple[str, int]], seed: int) -> int:
+    return next((seed + i for i, (outcome, _) in enumerate(played) if outcome == "goal"), seed)
+
+
+def write_episode_gif(policy, env, seed: int, path: str | Path, deterministic: bool = True) -> Path:
+    """Play episode ``seed`` again, recording the agent's view beside the top view, as a GIF."""
+    from PIL import Image
+
+    from edgenavmamba.measure import atomic_output
+
+    _, _, frames = play_episode(policy, env, seed, deterministic, record=True)
+    images = [Image.fromarray(f) for f in frames]
+    with atomic_output(path) as partial:
+        images[0].save(partial, format="GIF", save_all=True, append_images=images[1:], duration=100, loop=0)
+    return Path(path)
+
+
+def summarize(played: list[tuple[str, int]], seed: int) -> dict:
+    """``success_rate``, ``episodes``, ``mean_steps`` and ``outcomes`` of ``(outcome, steps)`` pairs."""
+    outcomes = Counter(outcome for outcome, _ in played)
     return {
-        "episodes": episodes,
+        "episodes": len(played),
         "seed": seed,
-        "success_rate": outcomes["goal"] / episodes,
-        "mean_steps": float(np.mean(lengths)),
+        "success_rate": outcomes["goal"] / len(played),
+        "mean_steps": float(np.mean([steps for _, steps in played])),
         "outcomes": {k: outcomes.get(k, 0) for k in ("goal", "wrong_box", "wall", "timeout")},
+        "first_success_seed": _first_success(played, seed) if outcomes["goal"] else None,
     }
