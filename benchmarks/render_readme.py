@@ -143,17 +143,27 @@ def dataset_table() -> str | None:
     return text + _provenance(record)
 
 
+def _boxes_from(detector: str) -> str:
+    if detector == "oracle":
+        return "oracle (simulator)"
+    kind, _, path = detector.partition(":")
+    return f"{Path(path).stem.removeprefix('edgenavmamba_')} ({kind.upper() if kind == 'onnx' else kind})"
+
+
 def navigation_table() -> str | None:
+    """Issue 5's table: per scenario, SB3's training success and held-out success per box provider."""
     record = _load("navigation")
     if record is None:
         return None
     rows = [
         [
             r["scenario"].replace("_", " "),
-            r["detector"],
+            _boxes_from(r["detector"]),
+            r.get("actions", "argmax"),
             f"{r['timesteps']:,}",
+            "" if r.get("ppo_wall_s") is None else f"{r['ppo_wall_s'] / 60:.0f} min",
             "" if r["training_success_last_100"] is None else f"{100 * r['training_success_last_100']:.0f}%",
-            f"{100 * r['success_rate']:.1f}% ({r['episodes']})",
+            f"**{100 * r['success_rate']:.1f}%** ({r['episodes']})",
             f"{r['mean_steps']:.1f}",
             ", ".join(f"{k} {v}" for k, v in r["outcomes"].items()),
         ]
@@ -162,7 +172,9 @@ def navigation_table() -> str | None:
     header = [
         "scenario",
         "boxes from",
+        "actions",
         "PPO timesteps",
+        "PPO wall time",
         "success, last 100 training episodes",
         "success, held-out episodes",
         "mean steps",

@@ -14,6 +14,7 @@ import torch
 from torch import nn
 
 from edgenavmamba.edge.session import INPUT_NAME, OUTPUT_NAME, onnx_session
+from edgenavmamba.edge.slim import slim_model
 from edgenavmamba.errors import EdgeNavError
 
 __all__ = ["INPUT_NAME", "ONNX_OPSET", "OUTPUT_NAME", "ExportParityError", "OnnxExport", "export_onnx", "onnx_session"]
@@ -56,18 +57,18 @@ def export_onnx(
     tmp = Path(tmp_name)
     try:
         with contextlib.redirect_stdout(io.StringIO()), torch.no_grad():
-            torch.onnx.export(
+            program = torch.onnx.export(
                 model,
                 (image,),
-                tmp,
                 input_names=[INPUT_NAME],
                 output_names=[OUTPUT_NAME],
                 opset_version=ONNX_OPSET,
                 dynamo=True,
-                external_data=False,
                 verbose=False,
             )
             expected = model(image).numpy()
+        slim_model(program.model)
+        program.save(tmp, external_data=False)
         got = onnx_session(tmp).run(None, {INPUT_NAME: image.numpy()})[0]
         max_abs_diff = float(np.abs(got - expected).max())
         if not max_abs_diff <= atol:
