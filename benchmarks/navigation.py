@@ -75,6 +75,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=100_000)
     parser.add_argument("--workers", type=int, default=2, help="episode processes (same result for any)")
     parser.add_argument("--actions", choices=["argmax", "sampled", "both"], default="argmax")
+    parser.add_argument("--sampled-only-for", nargs="+", default=None, help="detectors that also get sampled rows")
     parser.add_argument("--video", type=Path, default=ROOT / "docs" / "three_boxes.gif")
     parser.add_argument("--out", type=Path, default=RESULTS / "navigation.json")
     args = parser.parse_args()
@@ -86,6 +87,8 @@ def main() -> None:
         policy = load_policy(run / "policy.zip")
         for detector in args.detectors:
             modes = {"argmax": (False,), "sampled": (True,), "both": (False, True)}[args.actions]
+            if args.sampled_only_for is not None and detector not in args.sampled_only_for:
+                modes = tuple(m for m in modes if not m) or modes
             for sampled in modes:
                 size = 96 if detector == "oracle" else 224
                 setup = EpisodeSetup(str(run / "policy.zip"), scenario, detector, size)

@@ -45,6 +45,7 @@ class NavigationEval:
     policy: str | None = None  # default: the shipped policy for the scenario
     episodes: int = 100
     seed: int = 100_000
+    workers: int = 2  # episode processes; the result is the same for any number
 
 
 @dataclass
@@ -181,16 +182,25 @@ def measure_run(study: StudyConfig, run: StudyRun) -> dict:
     folder = run_dir(study, run)
     image_size = study.image_size
     best = folder / "checkpoints" / "best.ckpt"
-    stat = best.stat()
-    key = {"checkpoint": str(best), "mtime": stat.st_mtime, "size": stat.st_size, "data": study.data}
-    key.update(image_size=image_size, latency_repeats=study.latency_repeats, navigation=asdict(study.navigation))
+    key = {"checkpoint": str(best), **_file_identity(best), "data": study.data}
+    episodes = {k: v for k, v in asdict(study.navigation).items() if k != "workers"}
+    key.update(image_size=image_size, latency_repeats=study.latency_repeats, navigation=episodes)
+    policy = navigation_policy(study.navigation)
+    nav_key = {"policy": str(policy), **_file_identity(policy)}
     cache = folder / "study_result.json"
     try:
         cached = json.loads(cache.read_text())
-        if cached.get("key") == key:
-            return cached["row"]
     except (OSError, ValueError):  # none yet, or unreadable: measure again
-        pass
+        cached = {}
+    if cached.get("key") == key:
+        row = cached["row"]
+        if cached.get("navigation_key") != nav_key:  # a new policy: only navigation is measured again
+            onnx_path = folder / "study" / f"{row['variant']}.onnx"
+            if not onnx_path.exists():
+                export_checkpoint(best, onnx_path, "onnx", image_size)
+            row["navigation"] = navigation_success(study.navigation, onnx_path, image_size)
+            write_json_atomic(cache, {"key": key, "navigation_key": nav_key, "row": row})
+        return row
 
     module = load_detector_checkpoint(best)
     variant = module.hparams.model
@@ -217,27 +227,29 @@ def measure_run(study: StudyConfig, run: StudyRun) -> dict:
         "train_seconds": training_time(folder),
         "navigation": navigation_success(study.navigation, onnx_path, image_size),
     }
-    write_json_atomic(cache, {"key": key, "row": row})
+    write_json_atomic(cache, {"key": key, "navigation_key": nav_key, "row": row})
     return row
+
+
+def _file_identity(path: Path) -> dict:
+    stat = path.stat()
+    return {"mtime": stat.st_mtime, "size": stat.st_size}
+
+
+def navigation_policy(nav: NavigationEval) -> Path:
+    from edgenavmamba.cli import default_policy
+
+    return Path(nav.policy) if nav.policy else default_policy(nav.scenario)
 
 
 def navigation_success(nav: NavigationEval, detector: Path, image_size: int) -> dict:
     """Success with this detector in the loop, over the study's fixed episode seeds."""
-    from edgenavmamba.cli import default_policy
-    from edgenavmamba.envs.navigation import make_goal_env
-    from edgenavmamba.navigation.providers import make_provider
-    from edgenavmamba.navigation.rollout import run_episodes
-    from edgenavmamba.navigation.train import load_policy
+    from edgenavmamba.navigation.rollout import EpisodeSetup, run_episodes_parallel
 
-    policy_path = Path(nav.policy) if nav.policy else default_policy(nav.scenario)
-    policy = load_policy(policy_path)
-    size = (image_size, image_size)
-    env = make_goal_env(nav.scenario, image_size=size, provider=make_provider(f"onnx:{detector}"))
-    try:
-        result = run_episodes(policy, env, nav.episodes, nav.seed, progress=False)
-    finally:
-        env.close()
-    return {"scenario": nav.scenario, "policy": str(policy_path), **result}
+    policy = navigation_policy(nav)
+    setup = EpisodeSetup(str(policy), nav.scenario, f"onnx:{detector}", image_size)
+    result = run_episodes_parallel(setup, nav.episodes, nav.seed, nav.workers, progress=False)
+    return {"scenario": nav.scenario, "policy": str(policy), **result}
 
 
 # --------------------------------------------------------------------------------------------

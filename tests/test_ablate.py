@@ -64,6 +64,23 @@ def test_a_tiny_study_trains_measures_and_resumes(tmp_path: Path, monkeypatch) -
 
     assert measured(json.loads(out.read_text())["rows"]) == measured(record["rows"])
 
+    # A newly trained policy (runs/nav/ here comes before the shipped one): only navigation is
+    # measured again; the exported detectors are not touched.
+    import shutil
+
+    from edgenavmamba.weights import policy_zip
+
+    exported = sorted((tmp_path / "runs/teacher/study").glob("*.onnx"))[0]
+    stamp = exported.stat().st_mtime
+    (tmp_path / "runs/nav/three_boxes").mkdir(parents=True)
+    shutil.copy(policy_zip("three_boxes"), tmp_path / "runs/nav/three_boxes/policy.zip")
+    assert main(["ablate", "--config", str(study), "--out", str(out), "--plot", ""]) == 0
+    rows = json.loads(out.read_text())["rows"]
+    assert [r["navigation"]["policy"] for r in rows] == ["runs/nav/three_boxes/policy.zip"] * 2
+    assert exported.stat().st_mtime == stamp
+    without_nav = [{k: v for k, v in row.items() if k != "navigation"} for row in measured(rows)]
+    assert without_nav == [{k: v for k, v in row.items() if k != "navigation"} for row in measured(record["rows"])]
+
 
 def test_study_errors_are_one_line(tmp_path: Path, capsys) -> None:
     bad = tmp_path / "bad.yaml"

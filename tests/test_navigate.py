@@ -84,12 +84,14 @@ def test_policy_onnx_export_matches_predict(policy: Path, tmp_path: Path) -> Non
         assert int(logits.argmax()) == int(model.predict(state, deterministic=True)[0])
 
 
-def test_the_shipped_three_box_policy_runs_from_any_directory(tmp_path: Path, monkeypatch, capsys) -> None:
+@pytest.mark.parametrize("scenario", ["one_box", "two_boxes", "three_boxes"])
+def test_the_shipped_policies_run_from_any_directory(scenario: str, tmp_path: Path, monkeypatch, capsys) -> None:
     from edgenavmamba.cli import default_policy
+    from edgenavmamba.weights import policy_onnx
 
     monkeypatch.chdir(tmp_path)
-    assert default_policy("three_boxes").is_file(), "the package ships ppo_three_boxes.zip"
-    args = ["navigate", "--scenario", "three_boxes", "--episodes", "2", "--detector", "oracle", "--image-size", "48"]
+    assert default_policy(scenario).is_file() and policy_onnx(scenario).is_file(), f"the package ships ppo_{scenario}"
+    args = ["navigate", "--scenario", scenario, "--episodes", "2", "--detector", "oracle", "--image-size", "48"]
     assert main([*args, "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["episodes"] == 2
 
