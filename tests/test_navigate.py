@@ -104,3 +104,20 @@ def test_worker_processes_and_sampled_actions_give_the_same_result(policy: Path)
         alone = run_episodes_parallel(setup, 4, 50, workers=1, progress=False, deterministic=deterministic)
         split = run_episodes_parallel(setup, 4, 50, workers=2, progress=False, deterministic=deterministic)
         assert alone == split and alone["episodes"] == 4
+
+
+def test_navigate_rejects_bad_scenarios_and_detectors(policy: Path, tmp_path: Path, capsys) -> None:
+    from edgenavmamba.export import export_onnx
+    from edgenavmamba.models import create_detector
+
+    with pytest.raises(SystemExit) as exit_info:  # argparse: usage line and exit 2
+        main(["navigate", "--scenario", "four_boxes"])
+    assert exit_info.value.code == 2 and "invalid choice: 'four_boxes'" in capsys.readouterr().err
+    args = ["navigate", "--scenario", "one_box", "--policy", str(policy / "policy.zip"), "--episodes", "1"]
+    assert main([*args, "--detector", f"onnx:{tmp_path / 'missing.onnx'}"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "missing.onnx" in err
+    two_classes = export_onnx(create_detector("edgenavmamba_tiny", num_classes=2), tmp_path / "two.onnx", (64, 64))
+    assert main([*args, "--detector", f"onnx:{two_classes.path}"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "two.onnx" in err and "needs red, blue, black" in err

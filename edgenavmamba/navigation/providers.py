@@ -45,7 +45,21 @@ def make_provider(spec: str, noise_std: float = 0.0, dropout: float = 0.0):
     if spec == "oracle":
         return OracleBoxes(noise_std=noise_std, dropout=dropout)
     if spec.startswith("onnx:"):
-        return OnnxBoxes(spec[5:])
+        detector = OnnxBoxes(spec[5:])
+        return _check_classes(detector, spec[5:], detector.classes)
     if spec.startswith("ckpt:"):
-        return CheckpointBoxes(spec[5:])
+        detector = CheckpointBoxes(spec[5:])
+        return _check_classes(detector, spec[5:], detector.module.class_names)
     raise EdgeNavError(f"unknown detector {spec!r}; use oracle, onnx:PATH (from edgenav export) or ckpt:PATH")
+
+
+def _check_classes(detector, path: str, classes) -> object:
+    """The state has one slot per class in the env's order: a detector must detect exactly those."""
+    from edgenavmamba.envs.scene import CLASS_NAMES
+
+    if tuple(classes) != tuple(CLASS_NAMES):
+        raise EdgeNavError(
+            f"{path}: detects {', '.join(classes)}; the navigation state needs {', '.join(CLASS_NAMES)} "
+            "in that order: use a detector trained on the shapes dataset (edgenav dataset generate)"
+        )
+    return detector
