@@ -36,14 +36,20 @@ def training_curve(run: Path) -> list[tuple[int, float]]:
 
 
 def ppo_wall_seconds(run: Path) -> float:
-    """Training wall time: the last ``time/time_elapsed`` of each log segment (first run and resumes)."""
-    import csv
+    """Training wall time from the TensorBoard logs (first run and resumes): each log's span of
+    ``time/fps`` events, plus its first rollout (logged when it ends) at that rollout's speed."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     total = 0.0
-    for progress in (run / "logs").rglob("progress.csv"):
-        rows = csv.DictReader(progress.open())
-        elapsed = [float(row["time/time_elapsed"]) for row in rows if row["time/time_elapsed"]]
-        total += max(elapsed, default=0.0)
+    for events in (run / "logs").rglob("events.out.tfevents.*"):
+        accumulator = EventAccumulator(str(events))
+        accumulator.Reload()
+        if "time/fps" not in accumulator.Tags()["scalars"]:
+            continue
+        fps = accumulator.Scalars("time/fps")
+        second_step = fps[1].step if len(fps) > 1 else fps[0].step
+        first_rollout = (second_step - fps[0].step) / max(fps[0].value, 1.0)
+        total += fps[-1].wall_time - fps[0].wall_time + first_rollout
     return total
 
 
