@@ -10,8 +10,8 @@ Two entry points share the backends:
 * :func:`selective_scan` scans sequences, ``(batch, groups, dim, length)``.
 * :func:`selective_scan_2d` scans a feature map in the four directions of LiteSS2D (rows, rows
   reversed, columns, columns reversed) and sums the results back onto the tokens. It takes
-  inputs in token order and reorders them itself, with flips and transposes only (no index
-  constants in an exported graph).
+  inputs in token order and reorders them itself, so the chunked backend can fold the
+  reordering into one gather per input.
 
 Backends:
 
@@ -28,6 +28,7 @@ Backends:
 
 from __future__ import annotations
 
+import functools
 from typing import Literal
 
 import numpy as np
@@ -237,40 +238,24 @@ def direction_order(height: int, width: int) -> np.ndarray:
     return np.stack([ids, ids[::-1], columns, columns[::-1]])
 
 
-def _column_major(tokens: Tensor, height: int, width: int) -> Tensor:
-    """``(L, ...)`` row-major tokens in column-major order."""
-    return tokens.unflatten(0, (height, width)).transpose(0, 1).flatten(0, 1)
+@functools.lru_cache(maxsize=64)
+def _chunk_indices(height: int, width: int, chunk: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gather indices between token order and the chunk layout ``(chunk, 4, num_chunks)``.
 
-
-def _to_chunk_layout(tokens: Tensor, height: int, width: int, chunk: int, per_direction: bool) -> Tensor:
-    """Token-major ``(L, ...)``, or ``(4, L, ...)`` with one input per direction, to the chunk layout
-    ``(chunk, 4, num_chunks, ...)`` of each direction's scan order, zero-padded past the end.
-
-    Flips, transposes and reshapes only: no index tensors, so the exported graph holds no
-    gather constants.
+    ``expand[k, g, j]`` is the token at position ``j * chunk + k`` of direction ``g`` (positions
+    past the end point at an extra token, id ``L``); ``merge[g, t]`` is where token ``t`` of
+    direction ``g`` lands in the flattened chunk layout. Built in numpy, so that tracing for
+    export sees constants.
     """
-    rows, rows_back, cols, cols_back = (tokens[g] for g in range(NUM_DIRECTIONS)) if per_direction else (tokens,) * 4
-    sequences = torch.stack(
-        [rows, rows_back.flip(0), _column_major(cols, height, width), _column_major(cols_back, height, width).flip(0)]
-    )
     length = height * width
     num_chunks = -(-length // chunk)
-    if num_chunks * chunk != length:
-        sequences = F.pad(sequences, (0, 0) * (sequences.ndim - 2) + (0, num_chunks * chunk - length))
-    return sequences.unflatten(1, (num_chunks, chunk)).movedim(2, 0).contiguous()
-
-
-def _merge_from_chunk_layout(y: Tensor, height: int, width: int) -> Tensor:
-    """The inverse of :func:`_to_chunk_layout`, summed over directions: ``(L, ...)`` token-major."""
-    length = height * width
-    y = y.movedim(0, 2).flatten(1, 2)[:, :length]  # (4, L, ...) in scan order
-    rows, rows_back, cols, cols_back = y.unbind(0)
-    return (
-        rows
-        + rows_back.flip(0)
-        + _column_major(cols, width, height)  # column-major of a (width, height) grid is row-major again
-        + _column_major(cols_back.flip(0), width, height)
-    )
+    order = np.pad(direction_order(height, width), ((0, 0), (0, num_chunks * chunk - length)), constant_values=length)
+    expand = order.reshape(NUM_DIRECTIONS, num_chunks, chunk).transpose(2, 0, 1)
+    position = np.empty((NUM_DIRECTIONS, length), dtype=np.int64)
+    np.put_along_axis(position, order[:, :length], np.arange(length)[None].repeat(NUM_DIRECTIONS, 0), axis=1)
+    j, k = position // chunk, position % chunk
+    merge = k * (NUM_DIRECTIONS * num_chunks) + np.arange(NUM_DIRECTIONS)[:, None] * num_chunks + j
+    return np.ascontiguousarray(expand), merge
 
 
 def selective_scan_2d(
@@ -319,8 +304,17 @@ def selective_scan_2d(
             merged[..., order[g]] += y[:, g]
         return merged + d_term
 
+    expand_np, merge_np = _chunk_indices(height, width, chunk_size)
+    length = height * width
+    padded = length % chunk_size != 0
+    layout = expand_np.shape
+    if per_direction:  # direction g reads its own inputs: offset its ids into the flattened (4, L) axis
+        expand_np = expand_np + np.arange(NUM_DIRECTIONS).reshape(1, -1, 1) * (length + padded)
+    expand_index = torch.from_numpy(expand_np.reshape(-1)).to(u.device)
+    merge_index = torch.from_numpy(merge_np.reshape(-1)).to(u.device)
+
     # With one core, a token's decay and drive do not depend on the scan direction: compute them
-    # once per token (token-major, so every reorder moves whole rows), then reorder.
+    # once per token (token-major, so every gather moves whole rows), then reorder.
     if per_direction:
         delta, du = delta.permute(1, 3, 0, 2), (delta * u.unsqueeze(1)).permute(1, 3, 0, 2)  # (4, L, b, d)
         B, C = B.permute(1, 3, 0, 2), C.permute(1, 3, 0, 2)  # (4, L, b, N)
@@ -332,8 +326,13 @@ def selective_scan_2d(
     decay = torch.exp(delta.unsqueeze(-1) * A_)
     drive = du.unsqueeze(-1) * B.unsqueeze(-2)
 
-    def layout(t: Tensor) -> Tensor:
-        return _to_chunk_layout(t, height, width, chunk_size, per_direction)
+    token_axis = 1 if per_direction else 0
 
-    y = _merge_from_chunk_layout(_chunked_core(layout(decay), layout(drive), layout(C)), height, width)
+    def gather(t: Tensor) -> Tensor:  # token-major -> (chunk, 4, num_chunks, b, ...)
+        if padded:  # one extra token for the positions past the end of each sequence
+            t = F.pad(t, (0, 0) * (t.ndim - 1 - token_axis) + (0, 1))
+        return t.flatten(0, token_axis).index_select(0, expand_index).unflatten(0, layout)
+
+    y = _chunked_core(gather(decay), gather(drive), gather(C))
+    y = y.flatten(0, 2).index_select(0, merge_index).unflatten(0, (NUM_DIRECTIONS, length)).sum(0)
     return y.permute(1, 2, 0) + d_term
