@@ -283,6 +283,16 @@ def edge_table() -> str | None:
     return markdown_table(record) + _provenance(record)
 
 
+def scan_layout_table() -> str | None:
+    """The gather against the index-free scan layout, from one round-robin ``edgenav bench``."""
+    record = _load("scan_layout_bench")
+    if record is None:
+        return None
+    from edgenavmamba.edge.bench import markdown_table
+
+    return markdown_table(record) + _provenance(record)
+
+
 def int8_table() -> str | None:
     record = _load("int8_accuracy")
     if record is None:
@@ -298,6 +308,7 @@ def int8_table() -> str | None:
 TABLES: dict[str, Callable[[], str | None]] = {
     "int8": int8_table,
     "edge": edge_table,
+    "scan_layout": scan_layout_table,
     "nav_throughput": nav_throughput_table,
     "shipped": shipped_table,
     "detection": detection_table,

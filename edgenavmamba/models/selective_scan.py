@@ -310,8 +310,11 @@ def selective_scan_2d(
     layout = expand_np.shape
     if per_direction:  # direction g reads its own inputs: offset its ids into the flattened (4, L) axis
         expand_np = expand_np + np.arange(NUM_DIRECTIONS).reshape(1, -1, 1) * (length + padded)
-    expand_index = torch.from_numpy(expand_np.reshape(-1)).to(u.device)
-    merge_index = torch.from_numpy(merge_np.reshape(-1)).to(u.device)
+    # int32 halves these constants in an exported file (Gather takes int32 or int64 indices). The
+    # gathers beat an index-free layout of flips and transposes by 10-14% in onnxruntime
+    # (benchmarks/results/scan_layout_bench.json).
+    expand_index = torch.from_numpy(expand_np.reshape(-1).astype(np.int32)).to(u.device)
+    merge_index = torch.from_numpy(merge_np.reshape(-1).astype(np.int32)).to(u.device)
 
     # With one core, a token's decay and drive do not depend on the scan direction: compute them
     # once per token (token-major, so every gather moves whole rows), then reorder.
