@@ -293,6 +293,16 @@ def scan_layout_table() -> str | None:
     return markdown_table(record) + _provenance(record)
 
 
+def int8_variants_table() -> str | None:
+    """Ways to build the int8 student, timed side by side (one ``edgenav bench`` run)."""
+    record = _load("int8_variants_bench")
+    if record is None:
+        return None
+    from edgenavmamba.edge.bench import markdown_table
+
+    return markdown_table(record) + _provenance(record)
+
+
 def int8_table() -> str | None:
     record = _load("int8_accuracy")
     if record is None:
@@ -309,6 +319,7 @@ TABLES: dict[str, Callable[[], str | None]] = {
     "int8": int8_table,
     "edge": edge_table,
     "scan_layout": scan_layout_table,
+    "int8_variants": int8_variants_table,
     "nav_throughput": nav_throughput_table,
     "shipped": shipped_table,
     "detection": detection_table,

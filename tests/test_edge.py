@@ -217,7 +217,7 @@ def test_int8_from_a_checkpoint_is_a_qdq_model_that_runs(edge, tmp_path: Path) -
     assert card["precision"] == "int8" and card["input"]["shape"] == [1, 3, SIZE, SIZE]
     quant = card["quantization"]
     assert quant["format"] == "QDQ" and quant["per_channel"] and quant["calibration_images"] == len(edge.actions)
-    assert quant["depthwise_weights_stored_int8"] > 0 and quant["slimmed"]
+    assert quant["slimmed"]
     detector = OnnxDetector(out)
     boxes = detector.boxes(next(frames(edge.frames))[1])
     assert boxes.shape == (3, 4) and np.isfinite(boxes).all()

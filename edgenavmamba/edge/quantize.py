@@ -100,45 +100,6 @@ def depthwise_convs(model: str | os.PathLike) -> list[str]:
     ]
 
 
-def store_depthwise_weights_int8(path: str | os.PathLike) -> int:
-    """Store the float depthwise convs' weights as int8 (symmetric, per channel) behind a
-    ``DequantizeLinear``; the convs still run in float. Rewrites ``path``; returns how many.
-
-    onnxruntime's quantizer cannot quantize a weight without its activation, and int8 activations
-    would make these convs slower; this keeps their speed and shrinks their share of the file
-    (a quarter of the int8 student's size) by 4x.
-    """
-    import onnx
-    from onnx import numpy_helper
-
-    model = onnx.load(str(path))
-    graph = model.graph
-    weights = {init.name: init for init in graph.initializer}
-    converted, nodes = 0, []
-    for node in graph.node:
-        grouped = any(a.name == "group" and a.i > 1 for a in node.attribute)
-        weight = weights.get(node.input[1]) if node.op_type == "Conv" and len(node.input) > 1 else None
-        if grouped and weight is not None and weight.data_type == onnx.TensorProto.FLOAT:
-            w = numpy_helper.to_array(weight)
-            scale = np.maximum(np.abs(w).reshape(len(w), -1).max(1), 1e-12).astype(np.float32) / 127.0
-            q = np.clip(np.round(w / scale.reshape(-1, *[1] * (w.ndim - 1))), -127, 127).astype(np.int8)
-            base = f"{weight.name}_int8"
-            graph.initializer.extend([numpy_helper.from_array(q, base), numpy_helper.from_array(scale, f"{base}_scale"),
-                                      numpy_helper.from_array(np.zeros(len(w), np.int8), f"{base}_zero")])  # fmt: skip
-            inputs = [base, f"{base}_scale", f"{base}_zero"]
-            nodes.append(onnx.helper.make_node("DequantizeLinear", inputs, [f"{base}_dq"], axis=0))
-            node.input[1] = f"{base}_dq"
-            converted += 1
-        nodes.append(node)
-    used = {name for node in nodes for name in node.input}
-    kept = [init for init in graph.initializer if init.name in used]
-    del graph.node[:], graph.initializer[:]
-    graph.node.extend(nodes)
-    graph.initializer.extend(kept)
-    onnx.save(model, str(path))
-    return converted
-
-
 def quantize_int8(
     model: str | os.PathLike,
     out: str | os.PathLike,
@@ -201,7 +162,6 @@ def quantize_int8(
                 nodes_to_exclude=depthwise_convs(source),
             )
         quiet.setLevel(level)
-        depthwise_int8 = store_depthwise_weights_int8(tmp)
         slimmed = slim_file(tmp)
         with warnings.catch_warnings():  # the card is written below
             warnings.simplefilter("ignore", MissingModelCardWarning)
@@ -230,7 +190,6 @@ def quantize_int8(
             "calibrate_method": "MinMax",
             "op_types_quantized": list(op_types),
             "depthwise_convs_kept_float": True,
-            "depthwise_weights_stored_int8": depthwise_int8,
             "pre_processed": pre_processed,
             "slimmed": slimmed,
             "calibration_data": str(calib_data),
