@@ -14,6 +14,7 @@ from pathlib import Path
 
 from edgenavmamba.evaluate import evaluate
 from edgenavmamba.measure import write_results
+from edgenavmamba.models.profile import BYTES_PER_MB
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -28,7 +29,7 @@ def main() -> None:
     rows = []
     for precision, path in (("fp32", args.fp32), ("int8", args.int8)):
         result = evaluate(path, args.data)
-        rows.append({"precision": precision, "file_mb": path.stat().st_size / 1e6, **result})
+        rows.append({"precision": precision, "file_mb": path.stat().st_size / BYTES_PER_MB, **result})
         print(f"{precision}: mAP@0.5 {result['map50']:.4f}, mAP@0.5:0.95 {result['map50_95']:.4f}")
     drop = {k: rows[0][k] - rows[1][k] for k in ("map50", "map50_95")}
     write_results(args.out, {"benchmark": "int8_accuracy", "data": args.data, "rows": rows, "drop": drop})

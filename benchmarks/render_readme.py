@@ -312,7 +312,7 @@ def int8_table() -> str | None:
     ]
     drop = record["drop"]
     rows.append(["drop (fp32 - int8)", "", f"{drop['map50']:+.4f}", f"{drop['map50_95']:+.4f}"])
-    return _table(["student ONNX", "file MB", "mAP@0.5", "mAP@0.5:0.95"], rows) + _provenance(record)
+    return _table(["student ONNX", "file MiB", "mAP@0.5", "mAP@0.5:0.95"], rows) + _provenance(record)
 
 
 TABLES: dict[str, Callable[[], str | None]] = {

@@ -354,7 +354,7 @@ def markdown_table(result: dict[str, Any]) -> str:
 
     energy = any(r["energy_mj_per_inference"] is not None for r in result["rows"])
     header = ["model", "precision", "threads", "p50 / p90 ms", "inferences/s", "CPU ms/inference", "params",
-              "file MB", "GMACs (no scan / scan)", "p50 vs teacher", "MB vs teacher"]  # fmt: skip
+              "file MiB", "GMACs (no scan / scan)", "p50 vs teacher", "MB vs teacher"]  # fmt: skip
     if energy:
         header[9:9] = ["power W", "mJ/inference"]
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
