@@ -451,19 +451,15 @@ def _run_navigate(args: argparse.Namespace) -> int:
         path = train_policy(config, args.out or f"runs/nav/{config.scenario}")
         print(f"wrote {path}")
         return 0
-    from edgenavmamba.navigation.providers import make_provider
     from edgenavmamba.navigation.rollout import EpisodeSetup, run_episodes_parallel
-    from edgenavmamba.navigation.train import load_policy
 
     policy_path = args.policy or default_policy(args.scenario)
-    policy = load_policy(policy_path)
     if args.export_onnx:
-        from edgenavmamba.navigation.train import export_policy_onnx
+        from edgenavmamba.navigation.train import export_policy_onnx, load_policy
 
-        print(f"wrote {export_policy_onnx(policy, args.export_onnx)}")
+        print(f"wrote {export_policy_onnx(load_policy(policy_path), args.export_onnx)}")
         return 0
     detector = args.detector or f"onnx:{SHIPPED_DETECTOR}"
-    make_provider(detector)  # a bad detector fails here, in one line, not inside a worker
     size = args.image_size or (96 if detector == "oracle" else 224)
     setup = EpisodeSetup(str(policy_path), args.scenario, detector, size)
     result = run_episodes_parallel(setup, args.episodes, args.seed, args.workers, args.video,

@@ -46,8 +46,9 @@ class EpisodeSetup:
         from edgenavmamba.navigation.providers import make_provider
         from edgenavmamba.navigation.train import load_policy
 
+        policy = load_policy(self.policy)
         env = make_goal_env(self.scenario, image_size=(self.image_size,) * 2, provider=make_provider(self.detector))
-        return load_policy(self.policy), env
+        return policy, env
 
 
 def play_episode(policy, env, seed: int, deterministic: bool = True, record: bool = False):
@@ -122,32 +123,32 @@ def run_episodes_parallel(
     deterministic: bool = True,
 ) -> dict:
     """:func:`run_episodes` over ``workers`` processes, one env each (MiniWorld's display lists
-    allow one env per process); the same seeds give the same result for any number of workers."""
-    if workers <= 1:
-        policy, env = setup.build()
-        try:
+    allow one env per process); the same seeds give the same result for any number of workers.
+
+    The setup is built in this process too: bad input fails here in one line, not in a worker, and
+    the GIF is replayed here.
+    """
+    policy, env = setup.build()
+    try:
+        if workers <= 1:
             return run_episodes(policy, env, episodes, seed, video, progress, deterministic)
-        finally:
-            env.close()
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
 
-    from tqdm import tqdm
+        from tqdm import tqdm
 
-    seeds = list(range(seed, seed + episodes))
-    context = multiprocessing.get_context("forkserver")  # fork deadlocks once a GL context exists
-    with ProcessPoolExecutor(workers, mp_context=context, initializer=_start_worker, initargs=(setup,)) as pool:
-        futures = [pool.submit(_play_in_worker, s, deterministic) for s in seeds]
-        for _ in tqdm(as_completed(futures), total=episodes, desc="episodes", disable=not progress):
-            pass
-        played = [future.result() for future in futures]
-    if video is not None:
-        policy, env = setup.build()
-        try:
+        seeds = list(range(seed, seed + episodes))
+        context = multiprocessing.get_context("forkserver")  # fork deadlocks once a GL context exists
+        with ProcessPoolExecutor(workers, mp_context=context, initializer=_start_worker, initargs=(setup,)) as pool:
+            futures = [pool.submit(_play_in_worker, s, deterministic) for s in seeds]
+            for _ in tqdm(as_completed(futures), total=episodes, desc="episodes", disable=not progress):
+                pass
+            played = [future.result() for future in futures]
+        if video is not None:
             write_episode_gif(policy, env, _first_success(played, seed), video, deterministic)
-        finally:
-            env.close()
-    return summarize(played, seed)
+        return summarize(played, seed)
+    finally:
+        env.close()
 
 
 def _first_success(played: list[tuple[str, int]], seed: int) -> int:
