@@ -23,6 +23,7 @@ import edgenavmamba
 from edgenavmamba.cli import main
 from edgenavmamba.edge import EdgePipeline, MissingModelCardWarning, OnnxDetector, box_state, frames
 from edgenavmamba.edge import power as pw
+from edgenavmamba.edge.quantize import unfused_quantized_nodes
 
 SIZE = 64  # detector input
 RENDER = 96  # recorded frames (resized to SIZE by both paths)
@@ -210,18 +211,29 @@ def test_importing_the_package_registers_the_variants_once_timm_is_imported() ->
 def test_int8_from_a_checkpoint_is_a_qdq_model_that_runs(edge, tmp_path: Path) -> None:
     out = tmp_path / "tiny_int8.onnx"
     argv = ["export", "--weights", str(edge.ckpt), "--int8", "--calib-data", str(edge.yolo), "--out", str(out)]
-    assert main([*argv, "--image-size", str(SIZE)]) == 0
+    assert main([*argv, "--image-size", str(SIZE), "--int8-min-weight", "0"]) == 0  # the tiny model's weights are small
     ops = {node.op_type for node in onnx.load(str(out)).graph.node}
     assert {"QuantizeLinear", "DequantizeLinear"} <= ops and "ConvInteger" not in ops
     card = json.loads(out.with_name(out.name + ".json").read_text())
     assert card["precision"] == "int8" and card["input"]["shape"] == [1, 3, SIZE, SIZE]
     quant = card["quantization"]
     assert quant["format"] == "QDQ" and quant["per_channel"] and quant["calibration_images"] == len(edge.actions)
-    assert quant["slimmed"]
+    assert quant["slimmed"] and quant["nodes_quantized"] > 0 and quant["activation_type"] == "QUInt8"
+    # What stays quantized is what this onnxruntime runs as int8 kernels.
+    assert unfused_quantized_nodes(out) == []
     detector = OnnxDetector(out)
     boxes = detector.boxes(next(frames(edge.frames))[1])
     assert boxes.shape == (3, 4) and np.isfinite(boxes).all()
     assert EdgePipeline(out, edge.policy).run(edge.frames, max_frames=2).frames == 2
+
+
+def test_int8_that_would_quantize_nothing_is_a_one_line_error(edge, tmp_path: Path, capsys) -> None:
+    out = tmp_path / "none_int8.onnx"
+    argv = ["export", "--weights", str(edge.detector), "--int8", "--calib-data", str(edge.yolo), "--out", str(out)]
+    assert main([*argv, "--int8-min-weight", str(10**9)]) == 2
+    error = capsys.readouterr().err
+    assert "lower --int8-min-weight" in error and len(error.strip().splitlines()) == 1
+    assert not out.exists() and not list(tmp_path.glob(".partial.*"))
 
 
 def test_a_failed_quantization_leaves_the_existing_file(edge, tmp_path: Path, capsys) -> None:
@@ -249,7 +261,8 @@ def test_bench_times_fp32_and_int8_at_one_and_two_threads(edge, tmp_path: Path, 
     from edgenavmamba.edge.bench import add_ratios, markdown_table
 
     out = tmp_path / "edge_bench.json"
-    argv = ["bench", "--models", str(edge.detector), "--int8", "--calib-data", str(edge.yolo), "--threads", "1", "2"]
+    argv = ["bench", "--models", str(edge.detector), "--int8", "--calib-data", str(edge.yolo), "--int8-min-weight", "0"]
+    argv += ["--threads", "1", "2"]
     assert main([*argv, "--repeats", "3", "--warmup", "1", "--out", str(out), "--json"]) == 0
     record = json.loads(capsys.readouterr().out)
     assert record == json.loads(out.read_text())

@@ -87,6 +87,10 @@ def _temp_path(folder: Path, suffix: str) -> Path:
 
 
 QUANTIZED_OP_TYPES = ("Conv", "MatMul", "Gemm")
+#: Convolutions and MatMuls with smaller weights stay float (the early, wide maps): with this
+#: threshold the int8 student is faster than fp32, with 0 it is slower
+#: (benchmarks/results/int8_variants_bench.json).
+MIN_QUANTIZED_WEIGHT_SIZE = 8192
 
 
 def depthwise_convs(model: str | os.PathLike) -> list[str]:
@@ -100,6 +104,65 @@ def depthwise_convs(model: str | os.PathLike) -> list[str]:
     ]
 
 
+def small_weight_nodes(model: str | os.PathLike, op_types: tuple[str, ...], min_size: int) -> list[str]:
+    """Names of the ``op_types`` nodes whose weight has fewer than ``min_size`` elements. On the
+    early, wide feature maps a small weight saves less in int8 than quantizing the map costs."""
+    import onnx
+
+    graph = onnx.load(str(model)).graph
+    sizes = {t.name: int(np.prod(t.dims)) for t in graph.initializer}
+    return [
+        n.name
+        for n in graph.node
+        if n.op_type in op_types and max((sizes.get(i, 0) for i in n.input[:2]), default=0) < min_size
+    ]
+
+
+#: Quantize, drop the nodes onnxruntime left unfused, quantize again: at most this many times.
+MAX_FUSION_PASSES = 4
+
+
+def quantized_nodes(graph, op_types: tuple[str, ...] = QUANTIZED_OP_TYPES) -> dict[str, str]:
+    """The ``op_types`` nodes of a QDQ ``onnx.GraphProto`` with a dequantized weight, keyed by the
+    output a fused int8 kernel would produce (the QuantizeLinear after it, if it has one)."""
+    consumers: dict[str, list] = {}
+    for node in graph.node:
+        for name in node.input:
+            consumers.setdefault(name, []).append(node)
+    weights = {t.name for t in graph.initializer}
+    dequantized_weights = {n.output[0] for n in graph.node if n.op_type == "DequantizeLinear" and n.input[0] in weights}
+    found = {}
+    for node in graph.node:
+        if node.op_type in op_types and node.name and dequantized_weights.intersection(node.input):
+            after = consumers.get(node.output[0], [])
+            fused_output = after[0].output[0] if len(after) == 1 and after[0].op_type == "QuantizeLinear" else None
+            found[fused_output or f"no quantized output: {node.name}"] = node.name
+    return found
+
+
+def unfused_quantized_nodes(qdq_model: str | os.PathLike, op_types: tuple[str, ...] = QUANTIZED_OP_TYPES) -> list[str]:
+    """Names of the quantized ``op_types`` nodes of a QDQ model that this onnxruntime does not fuse
+    into an int8 kernel (``QLinearConv``, ``QLinearMatMul``, ...).
+
+    Such a node runs in float between a dequantize and a quantize, which costs two passes over its
+    activations and saves nothing: a convolution whose output feeds a float op (SiLU), or a MatMul
+    with the weight on the left. Which groups fuse depends on the CPU (x86 without VNNI fuses
+    uint8 activations only), so this asks the onnxruntime that will run the model.
+    """
+    import onnx
+    import onnxruntime as ort
+
+    quantized = quantized_nodes(onnx.load(str(qdq_model)).graph, op_types)
+    with tempfile.TemporaryDirectory() as folder:
+        options = ort.SessionOptions()
+        options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED
+        options.optimized_model_filepath = str(Path(folder) / "optimized.onnx")
+        ort.InferenceSession(str(qdq_model), options, providers=["CPUExecutionProvider"])
+        optimized = onnx.load(options.optimized_model_filepath).graph
+    fused_outputs = {out for node in optimized.node if node.op_type.startswith("QLinear") for out in node.output}
+    return sorted(name for output, name in quantized.items() if output not in fused_outputs)
+
+
 def quantize_int8(
     model: str | os.PathLike,
     out: str | os.PathLike,
@@ -107,12 +170,18 @@ def quantize_int8(
     num_images: int = DEFAULT_CALIBRATION_IMAGES,
     per_channel: bool = True,
     op_types: tuple[str, ...] = QUANTIZED_OP_TYPES,
+    activation_type: str = "QUInt8",
+    min_weight_size: int = MIN_QUANTIZED_WEIGHT_SIZE,
 ) -> Path:
     """Write an int8 QDQ copy of the fp32 detector ``model`` to ``out``, with its model card beside it.
 
-    Only ``op_types`` are quantized (convolutions and matrix products by default), and depthwise
-    convolutions stay float: the scan's many elementwise ops would each gain a quantize /
+    Only ``op_types`` are quantized (convolutions and matrix products by default), and of those
+    only the ones that pay: the scan's many elementwise ops would each gain a quantize /
     dequantize pair, which costs more than it saves and compounds rounding through the recurrence.
+    Depthwise convolutions, weights under ``min_weight_size`` elements, and the nodes this
+    onnxruntime would not fuse into int8 kernels (:func:`unfused_quantized_nodes`) stay float.
+    Activations are uint8 (``activation_type``), which x86 CPUs without VNNI need for fusion;
+    weights are int8, per channel.
 
     The card is the fp32 one plus ``precision: int8`` and a ``quantization`` record (calibration
     images, and the largest difference from fp32 on them). Both files are written to temporary
@@ -148,21 +217,37 @@ def quantize_int8(
             source, pre_processed = pre, True
         except Exception:  # symbolic shape inference cannot handle every graph; quantize the original then
             source, pre_processed = model, False
-        with contextlib.redirect_stdout(io.StringIO()):
-            quantize_static(
-                str(source),
-                str(tmp),
-                _reader(paths, fp32),
-                quant_format=QuantFormat.QDQ,
-                per_channel=per_channel,
-                activation_type=QuantType.QInt8,
-                weight_type=QuantType.QInt8,
-                calibrate_method=CalibrationMethod.MinMax,
-                op_types_to_quantize=list(op_types),
-                nodes_to_exclude=depthwise_convs(source),
-            )
+        kept_float = sorted(set(depthwise_convs(source) + small_weight_nodes(source, op_types, min_weight_size)))
+        for _ in range(MAX_FUSION_PASSES):
+            with contextlib.redirect_stdout(io.StringIO()):
+                quantize_static(
+                    str(source),
+                    str(tmp),
+                    _reader(paths, fp32),
+                    quant_format=QuantFormat.QDQ,
+                    per_channel=per_channel,
+                    activation_type=QuantType[activation_type],
+                    weight_type=QuantType.QInt8,
+                    calibrate_method=CalibrationMethod.MinMax,
+                    op_types_to_quantize=list(op_types),
+                    nodes_to_exclude=kept_float,
+                )
+            unfused = unfused_quantized_nodes(tmp, op_types)
+            if not unfused:
+                break
+            kept_float = sorted(set(kept_float + unfused))
         quiet.setLevel(level)
-        slimmed = slim_file(tmp)
+        import onnx
+
+        num_quantized = len(quantized_nodes(onnx.load(str(tmp)).graph, op_types))
+        if num_quantized == 0:
+            hint = "lower --int8-min-weight" if min_weight_size else "keep it float"
+            raise EdgeNavError(
+                f"{model}: no {'/'.join(op_types)} node with a weight of at least {min_weight_size} elements fuses "
+                f"into an int8 kernel in this onnxruntime ({activation_type} activations), so int8 would only "
+                f"slow it down; {hint}"
+            )
+        slimmed = slim_file(tmp, compact=True)
         with warnings.catch_warnings():  # the card is written below
             warnings.simplefilter("ignore", MissingModelCardWarning)
             int8 = OnnxDetector(tmp)  # loads and has the detector's shape, or raises
@@ -185,13 +270,17 @@ def quantize_int8(
             "tool": "onnxruntime.quantization.quantize_static",
             "format": "QDQ",
             "per_channel": per_channel,
-            "activation_type": "QInt8",
+            "activation_type": activation_type,
             "weight_type": "QInt8",
             "calibrate_method": "MinMax",
             "op_types_quantized": list(op_types),
             "depthwise_convs_kept_float": True,
+            "min_weight_size": min_weight_size,
+            "nodes_quantized": num_quantized,
+            "nodes_kept_float": len(kept_float),
             "pre_processed": pre_processed,
             "slimmed": slimmed,
+            "float_weights_stored_as": "float16" if slimmed else "float32",
             "calibration_data": str(calib_data),
             "calibration_images": len(paths),
             "source_model": model.name,
