@@ -189,6 +189,7 @@ def quantize_int8(
     replaces a good file.
     """
     try:
+        import onnx
         from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
         from onnxruntime.quantization.shape_inference import quant_pre_process
     except ImportError as error:  # onnxruntime's quantizer needs the onnx package, optional on devices
@@ -198,6 +199,8 @@ def quantize_int8(
 
     from edgenavmamba.measure import git_commit, write_json_atomic
 
+    if activation_type not in ("QUInt8", "QInt8"):
+        raise ValueError(f"activation_type must be 'QUInt8' or 'QInt8', got {activation_type!r}")
     model, out = Path(model), Path(out)
     if model.resolve() == out.resolve():
         raise EdgeNavError(f"{out}: the int8 model must not replace its fp32 source; pass another --out")
@@ -237,8 +240,6 @@ def quantize_int8(
                 break
             kept_float = sorted(set(kept_float + unfused))
         quiet.setLevel(level)
-        import onnx
-
         num_quantized = len(quantized_nodes(onnx.load(str(tmp)).graph, op_types))
         if num_quantized == 0:
             hint = "lower --int8-min-weight" if min_weight_size else "keep it float"
