@@ -343,12 +343,21 @@ def plot_accuracy_latency(rows: list[dict], out: Path) -> Path:
     from edgenavmamba.measure import atomic_output
 
     figure, axes = plt.subplots(figsize=(6.5, 4.5), dpi=120)
+    x_span = max(r["latency_ms_p50"] for r in rows) or 1.0
+    y_span = (max(r["map50_95"] for r in rows) - min(r["map50_95"] for r in rows)) or 1.0
+    above: list[tuple[float, float]] = []  # points labelled above; a close neighbour goes below
     for row in rows:
-        axes.scatter(row["latency_ms_p50"], row["map50_95"], s=row["params"] / 5e3, alpha=0.6)
-        axes.annotate(row["name"], (row["latency_ms_p50"], row["map50_95"]), fontsize=8, ha="center", va="bottom")
+        x, y = row["latency_ms_p50"], row["map50_95"]
+        axes.scatter(x, y, s=row["params"] / 5e3, alpha=0.6)
+        crowded = any(abs(x - px) < 0.15 * x_span and abs(y - py) < 0.08 * y_span for px, py in above)
+        if not crowded:
+            above.append((x, y))
+        offset, va = ((0, -9), "top") if crowded else ((0, 6), "bottom")
+        axes.annotate(row["name"], (x, y), xytext=offset, textcoords="offset points", fontsize=8, ha="center", va=va)
     axes.set_xlabel("onnxruntime latency, 1 thread, p50 (ms)")
     axes.set_ylabel("val mAP@0.5:0.95")
     axes.set_title("Ablations: accuracy against latency (marker area ~ params)")
+    axes.margins(x=0.08, y=0.15)  # room for the labels at the edges
     axes.grid(alpha=0.3)
     figure.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
