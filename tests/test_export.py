@@ -43,12 +43,13 @@ def test_failed_parity_check_keeps_the_existing_file(tmp_path: Path) -> None:
     assert [p.name for p in tmp_path.iterdir()] == ["model.onnx"]
 
 
-def _gather_matmul_model(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """A graph with an int64 index table behind a Gather and a float weight behind a MatMul."""
+def _gather_matmul_model(path: Path, indices: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """A graph with an int64 index table (random unless given) behind a Gather and a float weight
+    behind a MatMul."""
     from onnx import TensorProto, helper, numpy_helper
 
     rng = np.random.default_rng(0)
-    indices = rng.integers(0, 64, 2048).astype(np.int64)
+    indices = rng.integers(0, 64, 2048).astype(np.int64) if indices is None else indices
     weight = rng.standard_normal((64, 32)).astype(np.float32)
     nodes = [helper.make_node("Gather", ["x", "indices"], ["rows"]), helper.make_node("MatMul", ["rows", "w"], ["y"])]
     graph = helper.make_graph(
@@ -62,30 +63,66 @@ def _gather_matmul_model(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return indices, weight
 
 
-def test_compact_constants_shrink_the_file_and_fold_away_on_load(tmp_path: Path) -> None:
+X_64 = np.random.default_rng(1).standard_normal((64, 64)).astype(np.float32)
+
+
+def _run_optimized(path: Path, optimized: Path) -> tuple[np.ndarray, set[str]]:
+    """The model's output on ``X_64`` and the op types left once onnxruntime has optimised it."""
     import onnxruntime as ort
 
+    options = ort.SessionOptions()
+    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED
+    options.optimized_model_filepath = str(optimized)
+    session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+    return session.run(None, {"x": X_64})[0], {n.op_type for n in onnx.load(str(optimized)).graph.node}
+
+
+def test_compact_constants_shrink_the_file_and_fold_away_on_load(tmp_path: Path) -> None:
     from edgenavmamba.edge.slim import slim_file
 
     model = tmp_path / "m.onnx"
     indices, weight = _gather_matmul_model(model)
-    x = np.random.default_rng(1).standard_normal((64, 64)).astype(np.float32)
-
-    def run(path: Path, optimized: Path | None = None) -> np.ndarray:
-        options = ort.SessionOptions()
-        options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED
-        if optimized:
-            options.optimized_model_filepath = str(optimized)
-        return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"]).run(None, {"x": x})[0]
-
+    x = X_64
     size = model.stat().st_size
     assert slim_file(model, compact=True)
     stored = {i.name: i.data_type for i in onnx.load(str(model)).graph.initializer}
     assert sorted(stored.values()) == [onnx.TensorProto.INT16, onnx.TensorProto.FLOAT16]
     assert model.stat().st_size < 0.45 * size
-    after = run(model, tmp_path / "optimized.onnx")  # the indices exact, the weight rounded to float16
+    after, ops = _run_optimized(model, tmp_path / "optimized.onnx")  # indices exact, weight float16
     assert np.allclose(after, x[indices] @ weight.astype(np.float16).astype(np.float32), rtol=1e-5, atol=1e-5)
-    assert "Cast" not in {n.op_type for n in onnx.load(str(tmp_path / "optimized.onnx")).graph.node}
+    assert ops == {"Gather", "MatMul"}
+
+
+def test_int8_weights_and_separable_indices_fold_away_on_load(tmp_path: Path) -> None:
+    """The int8 file's storage: a strided index table as two broadcast terms, a float layer's
+    weight as int8 with one scale per output channel; onnxruntime rebuilds both at load time."""
+    from edgenavmamba.edge.slim import separable_view, slim_file
+    from edgenavmamba.models.selective_scan import _chunk_indices
+
+    expand, _ = _chunk_indices(16, 16, 8)  # the scan's gather table for a 16 x 16 map
+    indices = (expand.reshape(-1) % 64).astype(np.int64)  # rows of the 64-row input
+    assert separable_view(indices) is not None
+    model = tmp_path / "m.onnx"
+    _, weight = _gather_matmul_model(model, indices)
+    size = model.stat().st_size
+    assert slim_file(model, compact=True, weights="int8")
+    stored = sorted(onnx.TensorProto.DataType.Name(i.data_type) for i in onnx.load(str(model)).graph.initializer)
+    assert stored == ["FLOAT16", "INT16", "INT16", "INT64", "INT8"]  # scale, two terms, shape, weight
+    assert model.stat().st_size < 0.3 * size
+    after, ops = _run_optimized(model, tmp_path / "optimized.onnx")
+    assert ops == {"Gather", "MatMul"}
+    per_channel_step = np.abs(weight).max(0) / 127  # int8 rounding: at most half a step per weight
+    bound = (np.abs(X_64[indices]).sum(1, keepdims=True) * per_channel_step / 2) * 1.01 + 1e-5
+    assert np.all(np.abs(after - X_64[indices] @ weight) <= bound)
+
+
+def test_separable_view_rejects_what_does_not_split() -> None:
+    from edgenavmamba.edge.slim import separable_view
+
+    assert separable_view(np.random.default_rng(0).integers(0, 1000, 4096)) is None
+    outer = (np.arange(8)[:, None, None] * 1000 + np.arange(64)[None, None, :] + np.zeros((1, 4, 1), int)).reshape(-1)
+    shape, p, q = separable_view(outer)
+    assert np.array_equal((p + q).reshape(-1), outer) and p.size + q.size < outer.size // 4 and len(shape) == 3
 
 
 def test_narrowing_leaves_shape_inputs_int64(tmp_path: Path) -> None:

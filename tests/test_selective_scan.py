@@ -3,6 +3,8 @@
 import pytest
 import torch
 
+from edgenavmamba.export import export_onnx
+from edgenavmamba.models import create_detector, fused_scan
 from edgenavmamba.models.selective_scan import SCAN_BACKENDS, selective_scan, selective_scan_2d
 
 TOLERANCE = 1e-5
@@ -36,6 +38,17 @@ def run_with_grads(fn, inputs: list[torch.Tensor], dtype: torch.dtype, seed: int
     return [y.detach(), *(t.grad for t in leaves)]
 
 
+@pytest.fixture
+def fast_backend(request) -> str:
+    """The backend under test; the fused kernel is built on first use (about a minute) or skipped."""
+    if request.param == "fused" and fused_scan.load_kernel() is None:
+        pytest.skip("the fused CPU scan cannot be built here (no C++ compiler or ninja)")
+    return request.param
+
+
+FAST_BACKENDS = pytest.mark.parametrize("fast_backend", ["chunked", "fused"], indirect=True)
+
+
 def assert_agree(fast: list[torch.Tensor], reference: list[torch.Tensor]) -> None:
     names = ["y", "grad u", "grad delta", "grad A", "grad B", "grad C", "grad D"]
     for name, a, b in zip(names, fast, reference, strict=True):
@@ -43,10 +56,14 @@ def assert_agree(fast: list[torch.Tensor], reference: list[torch.Tensor]) -> Non
         assert rel_err(a, b) <= TOLERANCE, f"{name}: relative error {rel_err(a, b):.2e}"
 
 
+@FAST_BACKENDS
 @pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
 @pytest.mark.parametrize("d_state", [1, 4, 16])
-@pytest.mark.parametrize(("length", "chunk"), [(64, 8), (37, 8), (5, 16), (1, 4)])
-def test_sequence_scan_matches_loop(dtype: torch.dtype, d_state: int, length: int, chunk: int) -> None:
+# 150 crosses the fused kernel's 64-step checkpoint segments
+@pytest.mark.parametrize(("length", "chunk"), [(150, 16), (64, 8), (37, 8), (5, 16), (1, 4)])
+def test_sequence_scan_matches_loop(
+    fast_backend: str, dtype: torch.dtype, d_state: int, length: int, chunk: int
+) -> None:
     batch, groups, dim = 2, 3, 5
     inputs = make_inputs(
         d_state * 100 + length,
@@ -57,15 +74,18 @@ def test_sequence_scan_matches_loop(dtype: torch.dtype, d_state: int, length: in
         (groups, dim),
     )
     reference = run_with_grads(lambda *t: selective_scan(*t, backend="loop"), inputs, torch.float64)
-    fast = run_with_grads(lambda *t: selective_scan(*t, backend="chunked", chunk_size=chunk), inputs, dtype)
+    fast = run_with_grads(lambda *t: selective_scan(*t, backend=fast_backend, chunk_size=chunk), inputs, dtype)
     assert_agree(fast, reference)
 
 
+@FAST_BACKENDS
 @pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
 @pytest.mark.parametrize("shared", [True, False])
 @pytest.mark.parametrize("d_state", [1, 4])
-@pytest.mark.parametrize(("height", "width", "chunk"), [(8, 8, 16), (5, 7, 4), (6, 3, 8)])
-def test_2d_scan_matches_loop(dtype, shared: bool, d_state: int, height: int, width: int, chunk: int) -> None:
+@pytest.mark.parametrize(("height", "width", "chunk"), [(13, 11, 16), (8, 8, 16), (5, 7, 4), (6, 3, 8)])
+def test_2d_scan_matches_loop(
+    fast_backend: str, dtype, shared: bool, d_state: int, height: int, width: int, chunk: int
+) -> None:
     batch, dim, length = 2, 6, height * width
     per_dir = () if shared else (4,)
     inputs = make_inputs(
@@ -83,7 +103,7 @@ def test_2d_scan_matches_loop(dtype, shared: bool, d_state: int, height: int, wi
         )
 
     reference = run_with_grads(scan("loop"), inputs, torch.float64)
-    fast = run_with_grads(scan("chunked", chunk_size=chunk), inputs, dtype)
+    fast = run_with_grads(scan(fast_backend, chunk_size=chunk), inputs, dtype)
     assert_agree(fast, reference)
 
 
@@ -113,12 +133,13 @@ def test_2d_scan_reads_each_direction_in_its_own_order() -> None:
         torch.testing.assert_close(y, expected)
 
 
-def test_float32_survives_extreme_delta() -> None:
+@FAST_BACKENDS
+def test_float32_survives_extreme_delta(fast_backend: str) -> None:
     """Delta far beyond training ranges must not overflow: decays underflow to zero, never to inf."""
     inputs = make_inputs(7, (1, 1, 4, 200), (1, 1, 4, 200), (1, 4, 16), (1, 1, 16, 200), (1, 4))
     inputs[1] = inputs[1] * 100.0
     reference = selective_scan(*inputs, backend="loop")
-    fast = selective_scan(*(t.float() for t in inputs), backend="chunked", chunk_size=32)
+    fast = selective_scan(*(t.float() for t in inputs), backend=fast_backend, chunk_size=32)
     assert torch.isfinite(fast).all()
     assert rel_err(fast, reference) <= TOLERANCE
 
@@ -127,3 +148,20 @@ def test_unknown_backend_is_rejected() -> None:
     inputs = make_inputs(0, (1, 1, 2, 4), (1, 1, 2, 4), (1, 2, 1), (1, 1, 1, 4), (1, 2))
     with pytest.raises(ValueError, match="unknown scan backend 'cuda'"):
         selective_scan(*inputs, backend="cuda")
+
+
+@FAST_BACKENDS
+def test_fused_gradients_pass_gradcheck(fast_backend: str) -> None:
+    """Finite differences agree with the hand-written backward (float64, two checkpoint segments)."""
+    inputs = make_inputs(3, (1, 2, 3, 70), (1, 2, 3, 70), (2, 3, 2), (1, 2, 2, 70), (2, 3))
+    leaves = [t.requires_grad_() for t in inputs]
+    assert torch.autograd.gradcheck(lambda *t: selective_scan(*t, backend=fast_backend), leaves)
+
+
+def test_fused_scan_falls_back_to_chunked_while_exporting(tmp_path) -> None:
+    """Exports trace the chunked scan, so a model trained with the fused kernel still exports."""
+    if fused_scan.load_kernel() is None:
+        pytest.skip("the fused CPU scan cannot be built here")
+    model = create_detector("edgenavmamba_tiny", num_classes=3, d_state=4, scan_backend="fused")
+    exported = export_onnx(model, tmp_path / "fused.onnx", input_size=(64, 64))
+    assert exported.max_abs_diff <= 1e-4

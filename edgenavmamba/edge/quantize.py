@@ -172,6 +172,7 @@ def quantize_int8(
     op_types: tuple[str, ...] = QUANTIZED_OP_TYPES,
     activation_type: str = "QUInt8",
     min_weight_size: int = MIN_QUANTIZED_WEIGHT_SIZE,
+    float_weights: str = "int8",
 ) -> Path:
     """Write an int8 QDQ copy of the fp32 detector ``model`` to ``out``, with its model card beside it.
 
@@ -248,7 +249,7 @@ def quantize_int8(
                 f"into an int8 kernel in this onnxruntime ({activation_type} activations), so int8 would only "
                 f"slow it down; {hint}"
             )
-        slimmed = slim_file(tmp, compact=True)
+        slimmed = slim_file(tmp, compact=True, weights=float_weights)
         with warnings.catch_warnings():  # the card is written below
             warnings.simplefilter("ignore", MissingModelCardWarning)
             int8 = OnnxDetector(tmp)  # loads and has the detector's shape, or raises
@@ -281,7 +282,7 @@ def quantize_int8(
             "nodes_kept_float": len(kept_float),
             "pre_processed": pre_processed,
             "slimmed": slimmed,
-            "float_weights_stored_as": "float16" if slimmed else "float32",
+            "float_weights_stored_as": float_weights if slimmed else "float32",
             "calibration_data": str(calib_data),
             "calibration_images": len(paths),
             "source_model": model.name,

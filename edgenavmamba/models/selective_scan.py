@@ -24,6 +24,10 @@ Backends:
   decay in (0, 1] and every exponent is <= 0, so nothing overflows in float32 whatever delta is
   (cumsum-of-log formulations overflow once a chunk's cumulative decay passes ~88). The graph
   grows with ``log2(length / chunk_size)`` only, so it exports to a static ONNX graph.
+* ``"fused"`` - a C++ CPU kernel (:mod:`.fused_scan`) that never materialises the
+  ``(length, dim, state)`` tensors: the way to train ``d_state > 1`` on a CPU. It runs eagerly
+  on CPU tensors; on a GPU, while tracing or exporting, or where it cannot be built, the chunked
+  scan runs instead.
 """
 
 from __future__ import annotations
@@ -36,8 +40,10 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-ScanBackend = Literal["loop", "chunked"]
-SCAN_BACKENDS: tuple[str, ...] = ("loop", "chunked")
+from edgenavmamba.models import fused_scan
+
+ScanBackend = Literal["loop", "chunked", "fused"]
+SCAN_BACKENDS: tuple[str, ...] = ("loop", "chunked", "fused")
 NUM_DIRECTIONS = 4
 
 
@@ -74,7 +80,7 @@ def selective_scan(
         B: input matrix per token, ``(batch, groups, state, length)``.
         C: output matrix per token, ``(batch, groups, state, length)``.
         D: skip connection, ``(groups, dim)`` or None.
-        backend: ``"loop"`` (reference) or ``"chunked"`` (fast, exportable).
+        backend: ``"loop"`` (reference), ``"chunked"`` (fast, exportable) or ``"fused"`` (CPU kernel).
         chunk_size: tokens per chunk for the chunked backend.
 
     Returns:
@@ -83,6 +89,14 @@ def selective_scan(
     _check_backend(backend)
     if backend == "loop":
         y = _scan_loop(u, delta, A, B, C)
+    elif backend == "fused" and fused_scan.usable(u, delta, A, B, C):
+        batch, groups = u.shape[:2]
+
+        def sequences(t: Tensor) -> Tensor:  # (b, g, x, L) -> (b * g, L, x)
+            return t.transpose(-1, -2).flatten(0, 1)
+
+        y = fused_scan.fused_scan(sequences(delta), sequences(delta * u), A, sequences(B), sequences(C), groups)
+        y = y.unflatten(0, (batch, groups)).transpose(-1, -2)
     else:
         length = u.shape[-1]
         pad = (-length) % chunk_size
@@ -303,6 +317,8 @@ def selective_scan_2d(
         for g in range(NUM_DIRECTIONS):
             merged[..., order[g]] += y[:, g]
         return merged + d_term
+    if backend == "fused" and fused_scan.usable(u, delta, A, B, C):
+        return _fused_scan_2d(u, delta, A, B, C, height, width) + d_term
 
     expand_np, merge_np = _chunk_indices(height, width, chunk_size)
     length = height * width
@@ -339,3 +355,22 @@ def selective_scan_2d(
     y = _chunked_core(gather(decay), gather(drive), gather(C))
     y = y.flatten(0, 2).index_select(0, merge_index).unflatten(0, (NUM_DIRECTIONS, length)).sum(0)
     return y.permute(1, 2, 0) + d_term
+
+
+def _fused_scan_2d(u: Tensor, delta: Tensor, A: Tensor, B: Tensor, C: Tensor, height: int, width: int) -> Tensor:
+    """The four directions through the fused kernel: reorder the per-token inputs (no state
+    dimension, so the copies are small), scan, and sum each direction back onto its tokens."""
+    order = torch.from_numpy(direction_order(height, width).copy()).to(u.device)  # (4, L)
+    inverse = torch.argsort(order, dim=1)
+    directions = torch.arange(NUM_DIRECTIONS, device=u.device).unsqueeze(1)
+    drive = delta * (u if delta.ndim == 3 else u.unsqueeze(1))
+
+    def to_scan_order(t: Tensor) -> Tensor:  # (b, x, L) or (b, 4, x, L) -> (b * 4, L, x)
+        t = t.transpose(-1, -2)
+        return (t[:, order] if t.ndim == 3 else t[:, directions, order]).flatten(0, 1)
+
+    y = fused_scan.fused_scan(
+        *(to_scan_order(t) for t in (delta, drive)), A, *(to_scan_order(t) for t in (B, C)), NUM_DIRECTIONS
+    )
+    y = y.unflatten(0, (-1, NUM_DIRECTIONS))[:, directions, inverse].sum(1)  # (b, L, d) in token order
+    return y.transpose(1, 2)

@@ -16,4 +16,4 @@ trainer:
       init_args: {dirpath: runs/student_d16/export}
 model:
   init_args:
-    model_kwargs: {d_state: 16}
+    model_kwargs: {d_state: 16, scan_backend: fused}  # the CPU kernel: chunked d_state 16 is too slow to train here

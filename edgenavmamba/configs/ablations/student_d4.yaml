@@ -16,4 +16,4 @@ trainer:
       init_args: {dirpath: runs/student_d4/export}
 model:
   init_args:
-    model_kwargs: {d_state: 4}
+    model_kwargs: {d_state: 4, scan_backend: fused}  # the CPU kernel: chunked d_state 4 is too slow to train here
