@@ -56,38 +56,39 @@ def usable(*tensors: Tensor) -> bool:
 
 class _FusedScan(torch.autograd.Function):
     @staticmethod
-    def forward(ctx, delta: Tensor, drive: Tensor, A: Tensor, B: Tensor, C: Tensor, groups: int) -> Tensor:
-        kernel = load_kernel()
-        y, checkpoints = kernel.forward(delta, drive, A, B, C, groups)
-        ctx.groups = groups
-        ctx.save_for_backward(delta, drive, A, B, C, checkpoints)
+    def forward(ctx, delta: Tensor, drive: Tensor, A: Tensor, B: Tensor, C: Tensor, order: Tensor) -> Tensor:
+        y, checkpoints = load_kernel().forward(delta, drive, A, B, C, order)
+        ctx.save_for_backward(delta, drive, A, B, C, order, checkpoints)
         return y
 
     @staticmethod
     def backward(ctx, grad_y: Tensor):
-        delta, drive, A, B, C, checkpoints = ctx.saved_tensors
-        grads = load_kernel().backward(grad_y.contiguous(), delta, drive, A, B, C, checkpoints, ctx.groups)
-        grad_delta, grad_drive, grad_A_part, grad_B, grad_C = grads
-        # grad_A_part is per sequence: (batch * groups, state, dim) -> A's (a_groups, state, dim).
-        grad_A = grad_A_part.unflatten(0, (-1, ctx.groups)).sum(0)
+        delta, drive, A, B, C, order, checkpoints = ctx.saved_tensors
+        grads = load_kernel().backward(grad_y.contiguous(), delta, drive, A, B, C, order, checkpoints)
+        grad_delta, grad_drive, grad_A, grad_B, grad_C = grads
+        # The kernel's gradients are per group; inputs that all groups share take their sum.
+        if delta.shape[1] == 1:
+            grad_delta, grad_drive, grad_B, grad_C = (g.sum(1, keepdim=True) for g in grads[:2] + grads[3:])
+        grad_A = grad_A.sum(0)
         if A.shape[0] == 1:
             grad_A = grad_A.sum(0, keepdim=True)
         return grad_delta, grad_drive, grad_A, grad_B, grad_C, None
 
 
-def fused_scan(delta: Tensor, drive: Tensor, A: Tensor, B: Tensor, C: Tensor, groups: int) -> Tensor:
-    """``y_t = C_t . h_t`` with ``h_t = exp(delta_t A) h_{t-1} + drive_t B_t`` (no D term).
+def fused_scan(delta: Tensor, drive: Tensor, A: Tensor, B: Tensor, C: Tensor, order: Tensor) -> Tensor:
+    """``y_t = C_t . h_t`` with ``h_t = exp(delta_t A) h_{t-1} + drive_t B_t`` (no D term), each
+    group of sequences reading its tokens in its own order.
 
     Args:
-        delta, drive: ``(sequences, length, dim)``, sequences ordered ``(batch, groups)``;
-            ``drive = delta * u``.
+        delta, drive: ``(batch, 1 | groups, length, dim)`` in token order, ``drive = delta * u``;
+            with 1, every group reads the same inputs.
         A: ``(1 | groups, dim, state)``.
-        B, C: ``(sequences, length, state)``.
-        groups: sequences per batch element; sequence ``s`` uses ``A[s % groups]``.
+        B, C: ``(batch, 1 | groups, length, state)``, like ``delta``.
+        order: ``(groups, length)``: scan step ``t`` of group ``g`` reads token ``order[g, t]``.
 
     Returns:
-        ``(sequences, length, dim)``.
+        ``(batch, groups, length, dim)``: each group's output, in token order.
     """
     dtype = torch.promote_types(delta.dtype, torch.float32)
     inputs = [t.to(dtype).contiguous() for t in (delta, drive, A.transpose(1, 2), B, C)]
-    return _FusedScan.apply(*inputs, groups)
+    return _FusedScan.apply(*inputs, order.to(device=delta.device, dtype=torch.int64).contiguous())

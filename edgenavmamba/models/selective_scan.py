@@ -90,13 +90,9 @@ def selective_scan(
     if backend == "loop":
         y = _scan_loop(u, delta, A, B, C)
     elif backend == "fused" and fused_scan.usable(u, delta, A, B, C):
-        batch, groups = u.shape[:2]
-
-        def sequences(t: Tensor) -> Tensor:  # (b, g, x, L) -> (b * g, L, x)
-            return t.transpose(-1, -2).flatten(0, 1)
-
-        y = fused_scan.fused_scan(sequences(delta), sequences(delta * u), A, sequences(B), sequences(C), groups)
-        y = y.unflatten(0, (batch, groups)).transpose(-1, -2)
+        groups, length = u.shape[1], u.shape[-1]
+        order = torch.arange(length).expand(groups, length)
+        y = fused_scan.fused_scan(*(t.transpose(-1, -2) for t in (delta, delta * u)), A, B.mT, C.mT, order).mT
     else:
         length = u.shape[-1]
         pad = (-length) % chunk_size
@@ -358,19 +354,13 @@ def selective_scan_2d(
 
 
 def _fused_scan_2d(u: Tensor, delta: Tensor, A: Tensor, B: Tensor, C: Tensor, height: int, width: int) -> Tensor:
-    """The four directions through the fused kernel: reorder the per-token inputs (no state
-    dimension, so the copies are small), scan, and sum each direction back onto its tokens."""
-    order = torch.from_numpy(direction_order(height, width).copy()).to(u.device)  # (4, L)
-    inverse = torch.argsort(order, dim=1)
-    directions = torch.arange(NUM_DIRECTIONS, device=u.device).unsqueeze(1)
+    """The four directions through the fused kernel, which reads each direction's tokens in its
+    own order from the token-order inputs (no reordered copies); the directions are summed."""
+    order = torch.from_numpy(direction_order(height, width).copy())
+
+    def token_major(t: Tensor) -> Tensor:  # (b, x, L) or (b, 4, x, L) -> (b, 1 | 4, L, x)
+        return (t.unsqueeze(1) if t.ndim == 3 else t).transpose(-1, -2)
+
     drive = delta * (u if delta.ndim == 3 else u.unsqueeze(1))
-
-    def to_scan_order(t: Tensor) -> Tensor:  # (b, x, L) or (b, 4, x, L) -> (b * 4, L, x)
-        t = t.transpose(-1, -2)
-        return (t[:, order] if t.ndim == 3 else t[:, directions, order]).flatten(0, 1)
-
-    y = fused_scan.fused_scan(
-        *(to_scan_order(t) for t in (delta, drive)), A, *(to_scan_order(t) for t in (B, C)), NUM_DIRECTIONS
-    )
-    y = y.unflatten(0, (-1, NUM_DIRECTIONS))[:, directions, inverse].sum(1)  # (b, L, d) in token order
-    return y.transpose(1, 2)
+    y = fused_scan.fused_scan(token_major(delta), token_major(drive), A, token_major(B), token_major(C), order)
+    return y.sum(1).transpose(1, 2)

@@ -6,11 +6,18 @@
 // pass keeps the state every kSegment steps; the backward pass recomputes one segment at a time
 // from it, then runs the adjoint recurrence backwards in time.
 //
+// Every sequence (b, g) reads its tokens in its own order: scan step t of group g is token
+// order[g][t]. Inputs are in token order and may be shared by all groups (LiteSS2D's one core
+// for four directions), so no reordered copies are made. Outputs and gradients are per group,
+// in token order; the caller sums over groups where inputs were shared.
+//
 // Layouts (row-major, contiguous):
-//   delta, drive, y: (sequences, length, dim)      drive = delta * u
-//   A:               (a_groups, state, dim)        sequence s uses A[s % groups] when a_groups > 1
-//   B, C:            (sequences, length, state)
-//   checkpoints:     (sequences, segments, state, dim)
+//   delta, drive:  (batch, 1 | groups, length, dim)   drive = delta * u
+//   B, C:          (batch, 1 | groups, length, state)
+//   A:             (1 | groups, state, dim)
+//   order:         (groups, length) int64
+//   y, grads:      (batch, groups, length, dim | state)
+//   checkpoints:   (batch, groups, segments, state, dim)
 #include <torch/extension.h>
 
 #include <ATen/Parallel.h>
@@ -24,35 +31,55 @@ namespace {
 constexpr int64_t kSegment = 64;
 
 struct Shape {
-  int64_t sequences, groups, a_groups, length, dim, state, segments;
+  int64_t batch, groups, input_groups, a_groups, length, dim, state, segments;
+};
+
+// Pointers to one sequence's inputs; row(t) is the token its scan step t reads.
+template <typename T>
+struct Sequence {
+  const T *delta, *drive, *B, *C, *A;
+  const int64_t* order;
+  int64_t dim, state;
+  int64_t token(int64_t t) const { return order[t]; }
 };
 
 template <typename T>
-const T* a_for(const T* A, const Shape& shape, int64_t s) {
-  return A + (shape.a_groups > 1 ? s % shape.groups : 0) * shape.state * shape.dim;
+Sequence<T> sequence(const T* delta, const T* drive, const T* A, const T* B, const T* C, const int64_t* order,
+                     const Shape& shape, int64_t b, int64_t g) {
+  const int64_t gi = shape.input_groups > 1 ? g : 0, ga = shape.a_groups > 1 ? g : 0;
+  const int64_t rows = (b * shape.input_groups + gi) * shape.length;
+  return Sequence<T>{delta + rows * shape.dim,
+                     drive + rows * shape.dim,
+                     B + rows * shape.state,
+                     C + rows * shape.state,
+                     A + ga * shape.state * shape.dim,
+                     order + g * shape.length,
+                     shape.dim,
+                     shape.state};
 }
 
 template <typename T>
-void scan_forward_kernel(const T* delta, const T* drive, const T* A, const T* B, const T* C, T* y, T* checkpoints,
-                         const Shape& shape) {
+void scan_forward_kernel(const T* delta, const T* drive, const T* A, const T* B, const T* C, const int64_t* order,
+                         T* y, T* checkpoints, const Shape& shape) {
   const int64_t L = shape.length, D = shape.dim, N = shape.state;
-  at::parallel_for(0, shape.sequences, 1, [&](int64_t begin, int64_t end) {
+  at::parallel_for(0, shape.batch * shape.groups, 1, [&](int64_t begin, int64_t end) {
     std::vector<T> h(N * D);
     for (int64_t s = begin; s < end; ++s) {
+      const auto seq = sequence(delta, drive, A, B, C, order, shape, s / shape.groups, s % shape.groups);
+      T* ys = y + s * L * D;
       std::fill(h.begin(), h.end(), T(0));
-      const T* As = a_for(A, shape, s);
       for (int64_t t = 0; t < L; ++t) {
         if (t % kSegment == 0) {
           std::copy(h.begin(), h.end(), checkpoints + (s * shape.segments + t / kSegment) * N * D);
         }
-        const int64_t row = s * L + t;
-        const T* dt = delta + row * D;
-        const T* x = drive + row * D;
-        T* yt = y + row * D;
+        const int64_t token = seq.token(t);
+        const T* dt = seq.delta + token * D;
+        const T* x = seq.drive + token * D;
+        T* yt = ys + token * D;
         std::fill(yt, yt + D, T(0));
         for (int64_t n = 0; n < N; ++n) {
-          const T b = B[row * N + n], c = C[row * N + n];
-          const T* An = As + n * D;
+          const T b = seq.B[token * N + n], c = seq.C[token * N + n];
+          const T* An = seq.A + n * D;
           T* hn = h.data() + n * D;
 #pragma omp simd
           for (int64_t i = 0; i < D; ++i) {
@@ -68,28 +95,33 @@ void scan_forward_kernel(const T* delta, const T* drive, const T* A, const T* B,
 
 template <typename T>
 void scan_backward_kernel(const T* grad_y, const T* delta, const T* drive, const T* A, const T* B, const T* C,
-                          const T* checkpoints, T* grad_delta, T* grad_drive, T* grad_A_part, T* grad_B, T* grad_C,
-                          const Shape& shape) {
+                          const int64_t* order, const T* checkpoints, T* grad_delta, T* grad_drive, T* grad_A_part,
+                          T* grad_B, T* grad_C, const Shape& shape) {
   const int64_t L = shape.length, D = shape.dim, N = shape.state, ND = N * D;
-  at::parallel_for(0, shape.sequences, 1, [&](int64_t begin, int64_t end) {
+  at::parallel_for(0, shape.batch * shape.groups, 1, [&](int64_t begin, int64_t end) {
     std::vector<T> states((kSegment + 1) * ND), decays(kSegment * ND), grad_h(ND);
     for (int64_t s = begin; s < end; ++s) {
+      const auto seq = sequence(delta, drive, A, B, C, order, shape, s / shape.groups, s % shape.groups);
+      const T* gys = grad_y + s * L * D;
+      T* g_delta = grad_delta + s * L * D;
+      T* g_drive = grad_drive + s * L * D;
+      T* g_B = grad_B + s * L * N;
+      T* g_C = grad_C + s * L * N;
+      T* g_A = grad_A_part + s * ND;
       std::fill(grad_h.begin(), grad_h.end(), T(0));
-      const T* As = a_for(A, shape, s);
-      T* grad_As = grad_A_part + s * ND;
-      std::fill(grad_As, grad_As + ND, T(0));
+      std::fill(g_A, g_A + ND, T(0));
       for (int64_t segment = shape.segments - 1; segment >= 0; --segment) {
         const int64_t t0 = segment * kSegment, t1 = std::min(L, t0 + kSegment);
         // Recompute this segment's decays and states from its checkpoint.
-        std::copy(checkpoints + (s * shape.segments + segment) * ND,
-                  checkpoints + (s * shape.segments + segment + 1) * ND, states.begin());
+        const T* checkpoint = checkpoints + (s * shape.segments + segment) * ND;
+        std::copy(checkpoint, checkpoint + ND, states.begin());
         for (int64_t t = t0; t < t1; ++t) {
-          const int64_t row = s * L + t, k = t - t0;
-          const T* dt = delta + row * D;
-          const T* x = drive + row * D;
+          const int64_t token = seq.token(t), k = t - t0;
+          const T* dt = seq.delta + token * D;
+          const T* x = seq.drive + token * D;
           for (int64_t n = 0; n < N; ++n) {
-            const T b = B[row * N + n];
-            const T* An = As + n * D;
+            const T b = seq.B[token * N + n];
+            const T* An = seq.A + n * D;
             const T* previous = states.data() + k * ND + n * D;
             T* current = states.data() + (k + 1) * ND + n * D;
             T* a = decays.data() + k * ND + n * D;
@@ -102,22 +134,22 @@ void scan_backward_kernel(const T* grad_y, const T* delta, const T* drive, const
         }
         // The adjoint: g_t = dL/dh_t = C_t dy_t + decay_{t+1} g_{t+1}.
         for (int64_t t = t1 - 1; t >= t0; --t) {
-          const int64_t row = s * L + t, k = t - t0;
-          const T* dt = delta + row * D;
-          const T* x = drive + row * D;
-          const T* gy = grad_y + row * D;
-          T* g_dt = grad_delta + row * D;
-          T* g_x = grad_drive + row * D;
+          const int64_t token = seq.token(t), k = t - t0;
+          const T* dt = seq.delta + token * D;
+          const T* x = seq.drive + token * D;
+          const T* gy = gys + token * D;
+          T* g_dt = g_delta + token * D;
+          T* g_x = g_drive + token * D;
           std::fill(g_dt, g_dt + D, T(0));
           std::fill(g_x, g_x + D, T(0));
           for (int64_t n = 0; n < N; ++n) {
-            const T b = B[row * N + n], c = C[row * N + n];
-            const T* An = As + n * D;
+            const T b = seq.B[token * N + n], c = seq.C[token * N + n];
+            const T* An = seq.A + n * D;
             const T* previous = states.data() + k * ND + n * D;
             const T* current = states.data() + (k + 1) * ND + n * D;
             const T* a = decays.data() + k * ND + n * D;
             T* gh = grad_h.data() + n * D;
-            T* gA = grad_As + n * D;
+            T* gA = g_A + n * D;
             T sum_b = 0, sum_c = 0;
 #pragma omp simd reduction(+ : sum_b, sum_c)
             for (int64_t i = 0; i < D; ++i) {
@@ -130,8 +162,8 @@ void scan_backward_kernel(const T* grad_y, const T* delta, const T* drive, const
               gA[i] += g_exponent * dt[i];
               gh[i] = g * a[i];
             }
-            grad_B[row * N + n] = sum_b;
-            grad_C[row * N + n] = sum_c;
+            g_B[token * N + n] = sum_b;
+            g_C[token * N + n] = sum_c;
           }
         }
       }
@@ -139,42 +171,44 @@ void scan_backward_kernel(const T* grad_y, const T* delta, const T* drive, const
   });
 }
 
-Shape shape_of(const at::Tensor& delta, const at::Tensor& A, const at::Tensor& B, int64_t groups) {
-  TORCH_CHECK(delta.dim() == 3 && A.dim() == 3 && B.dim() == 3, "expected 3-d delta, A and B");
-  const int64_t length = delta.size(1);
-  return Shape{delta.size(0), groups, A.size(0), length, delta.size(2), A.size(1),
+Shape shape_of(const at::Tensor& delta, const at::Tensor& A, const at::Tensor& order) {
+  TORCH_CHECK(delta.dim() == 4 && A.dim() == 3 && order.dim() == 2, "expected 4-d delta, 3-d A, 2-d order");
+  TORCH_CHECK(order.scalar_type() == at::kLong, "order must be int64");
+  const int64_t length = delta.size(2);
+  return Shape{delta.size(0), order.size(0), delta.size(1), A.size(0), length, delta.size(3), A.size(1),
                (length + kSegment - 1) / kSegment};
 }
 
 std::vector<at::Tensor> scan_forward(const at::Tensor& delta, const at::Tensor& drive, const at::Tensor& A,
-                                     const at::Tensor& B, const at::Tensor& C, int64_t groups) {
-  const Shape shape = shape_of(delta, A, B, groups);
-  auto y = at::empty_like(delta);
-  auto checkpoints = at::empty({shape.sequences, shape.segments, shape.state, shape.dim}, delta.options());
+                                     const at::Tensor& B, const at::Tensor& C, const at::Tensor& order) {
+  const Shape shape = shape_of(delta, A, order);
+  auto y = at::empty({shape.batch, shape.groups, shape.length, shape.dim}, delta.options());
+  auto checkpoints =
+      at::empty({shape.batch, shape.groups, shape.segments, shape.state, shape.dim}, delta.options());
   AT_DISPATCH_FLOATING_TYPES(delta.scalar_type(), "selective_scan_forward", [&] {
     scan_forward_kernel<scalar_t>(delta.data_ptr<scalar_t>(), drive.data_ptr<scalar_t>(), A.data_ptr<scalar_t>(),
-                                  B.data_ptr<scalar_t>(), C.data_ptr<scalar_t>(), y.data_ptr<scalar_t>(),
-                                  checkpoints.data_ptr<scalar_t>(), shape);
+                                  B.data_ptr<scalar_t>(), C.data_ptr<scalar_t>(), order.data_ptr<int64_t>(),
+                                  y.data_ptr<scalar_t>(), checkpoints.data_ptr<scalar_t>(), shape);
   });
   return {y, checkpoints};
 }
 
 std::vector<at::Tensor> scan_backward(const at::Tensor& grad_y, const at::Tensor& delta, const at::Tensor& drive,
                                       const at::Tensor& A, const at::Tensor& B, const at::Tensor& C,
-                                      const at::Tensor& checkpoints, int64_t groups) {
-  const Shape shape = shape_of(delta, A, B, groups);
-  auto grad_delta = at::empty_like(delta);
-  auto grad_drive = at::empty_like(drive);
-  auto grad_A_part = at::empty({shape.sequences, shape.state, shape.dim}, delta.options());
-  auto grad_B = at::empty_like(B);
-  auto grad_C = at::empty_like(C);
+                                      const at::Tensor& order, const at::Tensor& checkpoints) {
+  const Shape shape = shape_of(delta, A, order);
+  const auto per_group = [&](int64_t last) {
+    return at::empty({shape.batch, shape.groups, shape.length, last}, delta.options());
+  };
+  auto grad_delta = per_group(shape.dim), grad_drive = per_group(shape.dim);
+  auto grad_B = per_group(shape.state), grad_C = per_group(shape.state);
+  auto grad_A_part = at::empty({shape.batch, shape.groups, shape.state, shape.dim}, delta.options());
   AT_DISPATCH_FLOATING_TYPES(delta.scalar_type(), "selective_scan_backward", [&] {
-    scan_backward_kernel<scalar_t>(grad_y.data_ptr<scalar_t>(), delta.data_ptr<scalar_t>(),
-                                   drive.data_ptr<scalar_t>(), A.data_ptr<scalar_t>(), B.data_ptr<scalar_t>(),
-                                   C.data_ptr<scalar_t>(), checkpoints.data_ptr<scalar_t>(),
-                                   grad_delta.data_ptr<scalar_t>(), grad_drive.data_ptr<scalar_t>(),
-                                   grad_A_part.data_ptr<scalar_t>(), grad_B.data_ptr<scalar_t>(),
-                                   grad_C.data_ptr<scalar_t>(), shape);
+    scan_backward_kernel<scalar_t>(
+        grad_y.data_ptr<scalar_t>(), delta.data_ptr<scalar_t>(), drive.data_ptr<scalar_t>(), A.data_ptr<scalar_t>(),
+        B.data_ptr<scalar_t>(), C.data_ptr<scalar_t>(), order.data_ptr<int64_t>(), checkpoints.data_ptr<scalar_t>(),
+        grad_delta.data_ptr<scalar_t>(), grad_drive.data_ptr<scalar_t>(), grad_A_part.data_ptr<scalar_t>(),
+        grad_B.data_ptr<scalar_t>(), grad_C.data_ptr<scalar_t>(), shape);
   });
   return {grad_delta, grad_drive, grad_A_part, grad_B, grad_C};
 }
