@@ -123,6 +123,24 @@ def scan_table() -> str | None:
     return _table(header, rows) + _provenance(record)
 
 
+def fused_scan_table() -> str | None:
+    record = _load("fused_scan")
+    if record is None:
+        return None
+    rows = [
+        [
+            str(r["d_state"]),
+            f"{r['chunked_seconds_per_step']:.2f}",
+            f"{r['fused_seconds_per_step']:.2f}",
+            f"{r['speedup']:.1f}x",
+            f"{r['fused_minutes_per_epoch']:.0f}",
+        ]
+        for r in record["rows"]
+    ]
+    header = ["d_state", "chunked s/step", "fused s/step", "speed-up", "fused min/epoch (155 steps)"]
+    return _table(header, rows) + _provenance(record)
+
+
 def dataset_table() -> str | None:
     record = _load("dataset")
     if record is None:
@@ -274,33 +292,18 @@ def nav_throughput_table() -> str | None:
     return _table(["boxes from", "render size", "workers", "env steps/s"], rows) + _provenance(record)
 
 
-def edge_table() -> str | None:
-    record = _load("edge_bench")
-    if record is None:
-        return None
-    from edgenavmamba.edge.bench import markdown_table
+def _bench_table(name: str) -> Callable[[], str | None]:
+    """The table of one ``edgenav bench`` run (its models timed side by side, round-robin)."""
 
-    return markdown_table(record) + _provenance(record)
+    def table() -> str | None:
+        record = _load(name)
+        if record is None:
+            return None
+        from edgenavmamba.edge.bench import markdown_table
 
+        return markdown_table(record) + _provenance(record)
 
-def scan_layout_table() -> str | None:
-    """The gather against the index-free scan layout, from one round-robin ``edgenav bench``."""
-    record = _load("scan_layout_bench")
-    if record is None:
-        return None
-    from edgenavmamba.edge.bench import markdown_table
-
-    return markdown_table(record) + _provenance(record)
-
-
-def int8_variants_table() -> str | None:
-    """Ways to build the int8 student, timed side by side (one ``edgenav bench`` run)."""
-    record = _load("int8_variants_bench")
-    if record is None:
-        return None
-    from edgenavmamba.edge.bench import markdown_table
-
-    return markdown_table(record) + _provenance(record)
+    return table
 
 
 def int8_table() -> str | None:
@@ -317,9 +320,10 @@ def int8_table() -> str | None:
 
 TABLES: dict[str, Callable[[], str | None]] = {
     "int8": int8_table,
-    "edge": edge_table,
-    "scan_layout": scan_layout_table,
-    "int8_variants": int8_variants_table,
+    "edge": _bench_table("edge_bench"),
+    "scan_layout": _bench_table("scan_layout_bench"),  # the gather against the index-free scan layout
+    "int8_variants": _bench_table("int8_variants_bench"),  # ways to build the int8 student
+    "int8_storage": _bench_table("int8_storage_bench"),  # how the int8 file stores its constants
     "nav_throughput": nav_throughput_table,
     "shipped": shipped_table,
     "detection": detection_table,
@@ -328,6 +332,7 @@ TABLES: dict[str, Callable[[], str | None]] = {
     "models": models_table,
     "latency": latency_table,
     "scan": scan_table,
+    "fused_scan": fused_scan_table,
     "dataset": dataset_table,
 }
 

@@ -74,7 +74,7 @@ def separable_view(array) -> tuple[tuple[int, int, int], object, object] | None:
 
     Looks for a view ``(A, B, C)`` of the flattened array and terms ``P``, ``Q`` (each with one
     axis of size 1) with ``array == P + Q``. Index tables built from strides (the scan's
-    direction orders) split this way: the student's largest, 12,544 entries, into 448.
+    direction orders) split this way: the student's two largest, 12,544 entries each, into 448 and 1,344.
     """
     import numpy as np
 
