@@ -339,25 +339,45 @@ def plot_accuracy_latency(rows: list[dict], out: Path) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import numpy as np
 
     from edgenavmamba.measure import atomic_output
 
-    figure, axes = plt.subplots(figsize=(6.5, 4.5), dpi=120)
-    x_span = max(r["latency_ms_p50"] for r in rows) or 1.0
-    y_span = (max(r["map50_95"] for r in rows) - min(r["map50_95"] for r in rows)) or 1.0
-    above: list[tuple[float, float]] = []  # points labelled above; a close neighbour goes below
-    for row in rows:
-        x, y = row["latency_ms_p50"], row["map50_95"]
+    figure, axes = plt.subplots(figsize=(7, 4.5), dpi=120)
+    xs = np.array([r["latency_ms_p50"] for r in rows])
+    ys = np.array([r["map50_95"] for r in rows])
+    # Latencies span two orders of magnitude: a log axis, with fixed limits so that labels can be
+    # placed in axes fractions, each to the right of its point and moved down past earlier ones.
+    x_limits = (xs.min() / 1.5, xs.max() * 2.2)
+    y_pad = 0.12 * ((ys.max() - ys.min()) or 1.0)
+    y_limits = (ys.min() - y_pad, ys.max() + y_pad)
+    axes.set_xscale("log")
+    ticks = [t for t in (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000, 2000) if x_limits[0] <= t <= x_limits[1]]
+    axes.set_xticks(ticks, [str(t) for t in ticks])
+    axes.minorticks_off()
+    axes.set_xlim(*x_limits)
+    axes.set_ylim(*y_limits)
+    placed: list[tuple[float, float]] = []
+    for index in np.argsort(-ys):
+        row, x, y = rows[index], xs[index], ys[index]
         axes.scatter(x, y, s=row["params"] / 5e3, alpha=0.6)
-        crowded = any(abs(x - px) < 0.15 * x_span and abs(y - py) < 0.08 * y_span for px, py in above)
-        if not crowded:
-            above.append((x, y))
-        offset, va = ((0, -9), "top") if crowded else ((0, 6), "bottom")
-        axes.annotate(row["name"], (x, y), xytext=offset, textcoords="offset points", fontsize=8, ha="center", va=va)
+        fx = np.log(x / x_limits[0]) / np.log(x_limits[1] / x_limits[0])
+        fy = label_y = (y - y_limits[0]) / (y_limits[1] - y_limits[0])
+        while any(abs(fx - px) < 0.3 and abs(label_y - py) < 0.045 for px, py in placed):
+            label_y -= 0.045
+        placed.append((fx, label_y))
+        axes.annotate(
+            row["name"],
+            (x, y),
+            xytext=(fx + 0.025, label_y),
+            textcoords="axes fraction",
+            fontsize=8,
+            va="center",
+            arrowprops={"arrowstyle": "-", "lw": 0.5, "alpha": 0.5} if label_y != fy else None,
+        )
     axes.set_xlabel("onnxruntime latency, 1 thread, p50 (ms)")
     axes.set_ylabel("val mAP@0.5:0.95")
     axes.set_title("Ablations: accuracy against latency (marker area ~ params)")
-    axes.margins(x=0.08, y=0.15)  # room for the labels at the edges
     axes.grid(alpha=0.3)
     figure.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
