@@ -97,7 +97,7 @@ class LiteSS2D(nn.Module):
         conv_kernel: int = 3,
         dt_rank: int | None = None,
         shared_directions: bool = True,
-        scan_backend: ScanBackend = "chunked",
+        scan_backend: ScanBackend = "fused",
         scan_chunk_size: int = 8,
     ) -> None:
         super().__init__()
@@ -185,7 +185,7 @@ class LiteConvSSMBlock(nn.Module):
         shared_directions: bool = True,
         use_ssm: bool = True,
         conv_depth: int = 2,
-        scan_backend: ScanBackend = "chunked",
+        scan_backend: ScanBackend = "fused",
         scan_chunk_size: int = 8,
     ) -> None:
         super().__init__()
@@ -300,6 +300,10 @@ class EdgeNavMamba(nn.Module):
 
     ``forward_features`` returns the per-stage maps (strides 4, 8, 16, 32), which distillation and
     profilers use; ``forward_head`` turns them into predictions; ``forward`` does both.
+
+    ``scan_backend`` (see :mod:`.selective_scan`): ``"fused"``, the default, runs the C++ CPU
+    kernel where it can (eager, CPU tensors, built) and the chunked scan elsewhere: on GPUs and
+    in every export. ``"chunked"`` always runs the chunked scan; ``"loop"`` is the test oracle.
     """
 
     def __init__(
@@ -315,7 +319,7 @@ class EdgeNavMamba(nn.Module):
         head_dim: int = 64,
         head_depth: int = 3,
         conv_depth: int = 2,
-        scan_backend: ScanBackend = "chunked",
+        scan_backend: ScanBackend = "fused",
         scan_chunk_size: int = 8,
     ) -> None:
         super().__init__()
