@@ -165,3 +165,20 @@ def test_fused_scan_falls_back_to_chunked_while_exporting(tmp_path) -> None:
     model = create_detector("edgenavmamba_tiny", num_classes=3, d_state=4, scan_backend="fused")
     exported = export_onnx(model, tmp_path / "fused.onnx", input_size=(64, 64))
     assert exported.max_abs_diff <= 1e-4
+
+
+def test_a_kernel_that_cannot_be_built_falls_back_to_chunked(tmp_path, monkeypatch) -> None:
+    """No compiler, or a failed build: one warning, then the chunked scan gives the same result."""
+    broken = tmp_path / "broken.cpp"
+    broken.write_text("this is not C++\n")
+    monkeypatch.setattr(fused_scan, "SOURCE", broken)
+    monkeypatch.setattr(fused_scan, "EXTENSION_NAME", "edgenavmamba_test_broken_kernel")
+    monkeypatch.setenv("TORCH_EXTENSIONS_DIR", str(tmp_path / "extensions"))
+    fused_scan.load_kernel.cache_clear()
+    try:
+        inputs = make_inputs(5, (1, 2, 3, 20), (1, 2, 3, 20), (2, 3, 2), (1, 2, 2, 20), (2, 3))
+        with pytest.warns(UserWarning, match="could not be built"):
+            y = selective_scan(*inputs, backend="fused")
+        torch.testing.assert_close(y, selective_scan(*inputs, backend="chunked"))
+    finally:
+        fused_scan.load_kernel.cache_clear()  # the next test builds (or finds) the real kernel

@@ -22,6 +22,7 @@ import torch
 from torch import Tensor
 
 SOURCE = Path(__file__).with_name("csrc") / "selective_scan_cpu.cpp"
+EXTENSION_NAME = "edgenavmamba_selective_scan_cpu"
 # -march=native: the extension cache is per machine; -ffast-math lets gcc vectorise exp.
 COMPILE_FLAGS = ["-O3", "-march=native", "-ffast-math", "-fopenmp"]
 
@@ -35,7 +36,7 @@ def load_kernel() -> ModuleType | None:
         from torch.utils.cpp_extension import load
 
         return load(
-            name="edgenavmamba_selective_scan_cpu",
+            name=EXTENSION_NAME,
             sources=[str(SOURCE)],
             extra_cflags=COMPILE_FLAGS,
             extra_ldflags=["-fopenmp"],
