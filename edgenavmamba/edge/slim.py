@@ -15,6 +15,14 @@ from __future__ import annotations
 import os
 
 
+def _fits(array, dtype) -> bool:
+    """Whether every value of an integer ``array`` is representable in ``dtype``."""
+    import numpy as np
+
+    info = np.iinfo(dtype)
+    return array.size == 0 or (array.min() >= info.min and array.max() <= info.max)
+
+
 def narrow_gather_indices(model) -> int:
     """Store int64 initializers that only ever serve as ``Gather`` indices as int32 (Gather takes
     either); returns how many were narrowed. Shape inputs and the like stay int64."""
@@ -29,7 +37,7 @@ def narrow_gather_indices(model) -> int:
         if not uses or any(node.op_type != "Gather" or node.domain != "" or index != 1 for node, index in uses):
             continue
         array = value.const_value.numpy()
-        if array.size and (array.min() < np.iinfo(np.int32).min or array.max() > np.iinfo(np.int32).max):
+        if not _fits(array, np.int32):
             continue
         value.const_value = ir.tensor(array.astype(np.int32), name=value.name)
         value.dtype = ir.DataType.INT32
@@ -97,8 +105,7 @@ def separable_view(array) -> tuple[tuple[int, int, int], object, object] | None:
 def _int_storage(array):
     import numpy as np
 
-    small = array.min() >= np.iinfo(np.int16).min and array.max() <= np.iinfo(np.int16).max
-    return array.astype(np.int16 if small else np.int32)
+    return array.astype(np.int16 if _fits(array, np.int16) else np.int32)
 
 
 class _ConstantBuilder:
@@ -169,7 +176,7 @@ def compact_constants(model, min_elements: int = MIN_COMPACT_ELEMENTS, weights: 
                 total = build.node("Add", terms)  # in int32: onnxruntime's Add has no int16 kernel
                 shape = build.constant(np.array(array.shape, dtype=np.int64))
                 rebuilt = build.cast(build.node("Reshape", [total, shape]), value.dtype)
-            elif array.min() >= np.iinfo(np.int16).min and array.max() <= np.iinfo(np.int16).max:
+            elif _fits(array, np.int16):
                 rebuilt = build.cast(build.constant(array.astype(np.int16)), value.dtype)
             else:
                 continue
@@ -209,14 +216,14 @@ def slim_model(model, shorten: bool = False, compact: bool = False, weights: str
             if value not in graph_outputs and value.name:
                 value.name, value.shape, value.type = f"{count:x}", None, None
                 count += 1
-    initializers = list(model.graph.initializers.values())
-    if compact:  # a deployment file: weight names go too (the quantizer's are long, and used twice)
-        model.graph.initializers.clear()
-    for index, value in enumerate(initializers):  # the tensor itself records dtype and dims
+    for value in model.graph.initializers.values():  # the tensor itself records dtype and dims
         value.shape, value.type = None, None
-        if compact and not value.is_graph_input():
-            value.name = f"w{index:x}"
-        if compact:
+    if compact:  # a deployment file: weight names go too (the quantizer's are long, and used twice)
+        initializers = list(model.graph.initializers.values())
+        model.graph.initializers.clear()
+        for index, value in enumerate(initializers):
+            if not value.is_graph_input():
+                value.name = f"w{index:x}"
             model.graph.register_initializer(value)
 
 

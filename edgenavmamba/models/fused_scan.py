@@ -69,7 +69,8 @@ class _FusedScan(torch.autograd.Function):
         grad_delta, grad_drive, grad_A, grad_B, grad_C = grads
         # The kernel's gradients are per group; inputs that all groups share take their sum.
         if delta.shape[1] == 1:
-            grad_delta, grad_drive, grad_B, grad_C = (g.sum(1, keepdim=True) for g in grads[:2] + grads[3:])
+            shared = (grad_delta, grad_drive, grad_B, grad_C)
+            grad_delta, grad_drive, grad_B, grad_C = (g.sum(1, keepdim=True) for g in shared)
         grad_A = grad_A.sum(0)
         if A.shape[0] == 1:
             grad_A = grad_A.sum(0, keepdim=True)
