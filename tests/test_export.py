@@ -29,8 +29,16 @@ def test_student_exports_to_a_small_static_graph_that_matches_torch(tmp_path: Pa
     assert int_bytes < 250_000
 
 
-def test_unshared_variant_exports(tmp_path: Path) -> None:
-    exported = export_onnx(create_detector("edgenavmamba_tiny", shared_directions=False), tmp_path / "t.onnx", (64, 64))
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"shared_directions": False},
+        {"scan_strides": (2, 2, 2, 1)},
+        {"scan_strides": (2, 2, 2, 1), "norm_layer": "batchnorm", "delta_activation": "elu_plus_one"},
+    ],
+)
+def test_scan_variants_export(tmp_path: Path, kwargs: dict) -> None:
+    exported = export_onnx(create_detector("edgenavmamba_tiny", **kwargs), tmp_path / "t.onnx", (64, 64))
     assert exported.max_abs_diff <= 1e-4
 
 

@@ -3,17 +3,21 @@
 import pytest
 import timm
 import torch
+from timm.layers import LayerNorm2d
 
 import edgenavmamba  # noqa: F401  (registers the variants with timm)
 from edgenavmamba.errors import InputShapeError, UnknownModelError
 from edgenavmamba.models import EdgeNavMamba, LiteSS2D, S6Core, create_detector, list_detectors
 from edgenavmamba.models.profile import count_params, profile_model
+from edgenavmamba.models.selective_scan import elu_plus_one
 
 VARIANTS = [
     "edgenavmamba_teacher",
     "edgenavmamba_student",
     "edgenavmamba_student_nossm",
     "edgenavmamba_student_unshared",
+    "edgenavmamba_student_strided",
+    "edgenavmamba_student_edge",
     "edgenavmamba_tiny",
 ]
 
@@ -87,21 +91,67 @@ def test_nossm_has_no_ssm_parameters() -> None:
     assert not any("ssm" in n or "A_log" in n or "cores" in n for n, _ in model.named_parameters())
 
 
+def test_strided_student_scans_a_quarter_of_the_tokens_with_the_same_weights() -> None:
+    student, strided = create_detector("edgenavmamba_student"), create_detector("edgenavmamba_student_strided")
+    assert count_params(strided) == count_params(student)
+    strides = [m.scan_stride for m in strided.modules() if isinstance(m, LiteSS2D)]
+    assert strides == [2] * 8 + [1] * 2  # stages 1-3 strided; the last map may be odd
+    full, fast = profile_model(student, "student"), profile_model(strided, "strided")
+    assert fast.macs_no_scan == full.macs_no_scan and fast.macs_with_scan < full.macs_with_scan
+    with pytest.raises(ValueError, match="last stage"):
+        create_detector("edgenavmamba_tiny", scan_strides=(2, 2, 2, 2))
+
+
+def test_edge_student_swaps_norms_and_delta_activation_only() -> None:
+    student, edge = create_detector("edgenavmamba_student"), create_detector("edgenavmamba_student_edge")
+    assert count_params(edge) == count_params(student)
+    assert not any(isinstance(m, (torch.nn.LayerNorm, LayerNorm2d)) for m in edge.modules())
+    cores = [m for m in edge.modules() if isinstance(m, S6Core)]
+    assert cores and all(core.delta_activation == "elu_plus_one" for core in cores)
+    # The delta bias starts at the activation's inverse of a step in [dt_min, dt_max], as Mamba's.
+    for core in cores:
+        steps = elu_plus_one(core.dt_proj.bias)
+        assert (steps >= 1e-4 - 1e-9).all() and (steps <= 0.1 + 1e-6).all()
+
+
+def test_elu_plus_one_is_positive_smooth_and_exponential_below_zero() -> None:
+    x = torch.linspace(-20, 5, 1001, dtype=torch.float64, requires_grad=True)
+    y = elu_plus_one(x)
+    assert (y > 0).all()
+    torch.testing.assert_close(y[x < 0], torch.exp(x[x < 0]))
+    torch.testing.assert_close(y[x >= 0], x[x >= 0] + 1)
+    (grad,) = torch.autograd.grad(y.sum(), x)
+    assert (grad[1:] - grad[:-1]).abs().max() < 0.05  # no jump at 0: the slope is 1 from both sides
+
+
+def test_unknown_norm_or_delta_activation_is_rejected() -> None:
+    with pytest.raises(ValueError, match="unknown norm"):
+        create_detector("edgenavmamba_tiny", norm_layer="groupnorm")
+    with pytest.raises(ValueError, match="unknown delta activation"):
+        create_detector("edgenavmamba_tiny", delta_activation="relu")
+
+
 def test_d_state_is_a_constructor_knob() -> None:
     model = create_detector("edgenavmamba_tiny", d_state=4)
     cores = [m for m in model.modules() if isinstance(m, S6Core)]
     assert cores and all(core.A_log.shape[-1] == 4 for core in cores)
 
 
-def test_scan_backends_agree_inside_the_model() -> None:
+EDGE_KNOBS = {"scan_strides": (2, 2, 2, 1), "norm_layer": "batchnorm", "delta_activation": "elu_plus_one"}
+
+
+@pytest.mark.parametrize("kwargs", [{}, EDGE_KNOBS], ids=["paper", "edge"])
+def test_scan_backends_agree_inside_the_model(kwargs: dict) -> None:
     torch.manual_seed(0)
-    model = create_detector("edgenavmamba_tiny", d_state=2).eval()
-    images = torch.randn(1, 3, 32, 64)
+    model = create_detector("edgenavmamba_tiny", d_state=2, **kwargs).eval()
+    images = torch.randn(1, 3, 64, 64)
     with torch.no_grad():
-        fast = model(images)
-        model.set_scan_backend("loop")
-        reference = model(images)
-    torch.testing.assert_close(fast, reference, rtol=1e-5, atol=1e-5)
+        outputs = {}
+        for backend in ("fused", "chunked", "loop"):
+            model.set_scan_backend(backend)
+            outputs[backend] = model(images)
+    torch.testing.assert_close(outputs["fused"], outputs["loop"], rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(outputs["chunked"], outputs["loop"], rtol=1e-5, atol=1e-5)
 
 
 def test_training_step_gives_finite_gradients() -> None:

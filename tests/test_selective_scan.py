@@ -5,7 +5,7 @@ import torch
 
 from edgenavmamba.export import export_onnx
 from edgenavmamba.models import create_detector, fused_scan
-from edgenavmamba.models.selective_scan import SCAN_BACKENDS, selective_scan, selective_scan_2d
+from edgenavmamba.models.selective_scan import SCAN_BACKENDS, direction_order, selective_scan, selective_scan_2d
 
 TOLERANCE = 1e-5
 # Delta log-uniform over [1e-3, 3.0]: the initial range [1e-3, 0.1] and up to 30x beyond it.
@@ -82,9 +82,12 @@ def test_sequence_scan_matches_loop(
 @pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
 @pytest.mark.parametrize("shared", [True, False])
 @pytest.mark.parametrize("d_state", [1, 4])
-@pytest.mark.parametrize(("height", "width", "chunk"), [(13, 11, 16), (8, 8, 16), (5, 7, 4), (6, 3, 8)])
+@pytest.mark.parametrize(
+    ("height", "width", "chunk", "stride"),
+    [(13, 11, 16, 1), (8, 8, 16, 1), (5, 7, 4, 1), (6, 3, 8, 1), (8, 8, 4, 2), (6, 10, 8, 2)],
+)
 def test_2d_scan_matches_loop(
-    fast_backend: str, dtype, shared: bool, d_state: int, height: int, width: int, chunk: int
+    fast_backend: str, dtype, shared: bool, d_state: int, height: int, width: int, chunk: int, stride: int
 ) -> None:
     batch, dim, length = 2, 6, height * width
     per_dir = () if shared else (4,)
@@ -102,9 +105,35 @@ def test_2d_scan_matches_loop(
             u, delta, A, B, C, D, height, width, backend=backend, **kwargs
         )
 
-    reference = run_with_grads(scan("loop"), inputs, torch.float64)
-    fast = run_with_grads(scan(fast_backend, chunk_size=chunk), inputs, dtype)
+    reference = run_with_grads(scan("loop", stride=stride), inputs, torch.float64)
+    fast = run_with_grads(scan(fast_backend, chunk_size=chunk, stride=stride), inputs, dtype)
     assert_agree(fast, reference)
+
+
+def test_strided_scan_visits_every_token_once() -> None:
+    order = direction_order(6, 8, stride=2)
+    assert order.shape == (4, 12)
+    assert sorted(order.reshape(-1).tolist()) == list(range(48))
+    rows, cols = order // 8, order % 8
+    for g in range(4):  # sub-grid g holds the tokens at row offset g // 2 and column offset g % 2
+        assert (rows[g] % 2 == g // 2).all() and (cols[g] % 2 == g % 2).all()
+    with pytest.raises(ValueError, match="even map"):
+        direction_order(5, 8, stride=2)
+
+
+def test_strided_scan_reaches_only_its_own_sub_grid() -> None:
+    """With no decay, a spike reaches the tokens after it in its own sub-grid's scan order only."""
+    height, width, spike = 4, 6, 7  # token 7 = (row 1, col 1): sub-grid 3, scanned column-major reversed
+    u = torch.zeros(1, 1, height * width, dtype=torch.float64)
+    u[..., spike] = 1.0
+    ones = torch.ones(1, 1, height * width, dtype=torch.float64)
+    zero = torch.zeros(1, 1, 1, dtype=torch.float64)
+    order = direction_order(height, width, stride=2)[3].tolist()
+    expected = torch.zeros(height * width, dtype=torch.float64)
+    expected[order[order.index(spike) :]] = 1.0
+    for backend in SCAN_BACKENDS:
+        y = selective_scan_2d(u, ones, zero, ones, ones, zero.view(1, 1), height, width, backend=backend, stride=2)
+        torch.testing.assert_close(y.view(-1), expected)
 
 
 def test_2d_scan_reads_each_direction_in_its_own_order() -> None:

@@ -14,7 +14,8 @@ stride-8 grid (28x28 cells), so several objects of one class can be found in one
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import Literal
 
 import torch
 import torch.nn.functional as F
@@ -23,7 +24,14 @@ from timm.models import build_model_with_cfg, generate_default_cfgs, register_mo
 from torch import Tensor, nn
 
 from edgenavmamba.errors import InputShapeError
-from edgenavmamba.models.selective_scan import NUM_DIRECTIONS, SCAN_BACKENDS, ScanBackend, selective_scan_2d, softplus
+from edgenavmamba.models.selective_scan import (
+    NUM_DIRECTIONS,
+    SCAN_BACKENDS,
+    ScanBackend,
+    elu_plus_one,
+    selective_scan_2d,
+    softplus,
+)
 
 __all__ = ["DEFAULT_D_STATE", "EdgeNavMamba", "LiteConvSSMBlock", "LiteSS2D", "S6Core"]
 
@@ -31,6 +39,22 @@ __all__ = ["DEFAULT_D_STATE", "EdgeNavMamba", "LiteConvSSMBlock", "LiteSS2D", "S
 DEFAULT_D_STATE = 1
 #: Total stride of the backbone: input sides must be multiples of it.
 MAX_STRIDE = 32
+
+NormKind = Literal["layernorm", "batchnorm"]
+DeltaActivation = Literal["softplus", "elu_plus_one"]
+#: Each activation with its inverse, for the delta bias init.
+DELTA_ACTIVATIONS: dict[str, tuple[Callable[[Tensor], Tensor], Callable[[Tensor], Tensor]]] = {
+    "softplus": (softplus, lambda dt: dt + torch.log(-torch.expm1(-dt))),
+    "elu_plus_one": (elu_plus_one, lambda dt: torch.where(dt < 1, torch.log(dt), dt - 1)),
+}
+
+
+def map_norm(kind: NormKind, channels: int) -> nn.Module:
+    """A norm over the channels of an NCHW map. BatchNorm folds into a scale and shift at inference;
+    LayerNorm normalises each token, and onnxruntime needs two transposes around it."""
+    if kind not in ("layernorm", "batchnorm"):
+        raise ValueError(f"unknown norm {kind!r}; choose layernorm or batchnorm")
+    return LayerNorm2d(channels) if kind == "layernorm" else nn.BatchNorm2d(channels)
 
 
 # --------------------------------------------------------------------------------------------
@@ -40,7 +64,8 @@ class S6Core(nn.Module):
     """The weights of one selective-scan core: token projections to (delta, B, C), A and D.
 
     Initialised as in Mamba / VMamba: ``A = -[1..N]``, ``D = 1``, and the delta bias the inverse
-    softplus of a step drawn log-uniform in ``[dt_min, dt_max]``.
+    activation of a step drawn log-uniform in ``[dt_min, dt_max]``. ``delta_activation`` is
+    Mamba's softplus or the log-free :func:`~.selective_scan.elu_plus_one`.
     """
 
     def __init__(
@@ -51,10 +76,15 @@ class S6Core(nn.Module):
         dt_min: float = 1e-3,
         dt_max: float = 0.1,
         dt_init_floor: float = 1e-4,
+        delta_activation: DeltaActivation = "softplus",
     ) -> None:
         super().__init__()
+        if delta_activation not in DELTA_ACTIVATIONS:
+            raise ValueError(f"unknown delta activation {delta_activation!r}; choose one of {tuple(DELTA_ACTIVATIONS)}")
         self.d_state = d_state
         self.dt_rank = dt_rank
+        self.delta_activation = delta_activation
+        inverse = DELTA_ACTIVATIONS[delta_activation][1]
         self.x_proj = nn.Linear(d_inner, dt_rank + 2 * d_state, bias=False)
         self.dt_proj = nn.Linear(dt_rank, d_inner, bias=True)
         self.A_log = nn.Parameter(torch.log(torch.arange(1, d_state + 1, dtype=torch.float32)).repeat(d_inner, 1))
@@ -64,13 +94,14 @@ class S6Core(nn.Module):
         dt = torch.exp(torch.rand(d_inner) * (math.log(dt_max) - math.log(dt_min)) + math.log(dt_min))
         dt = dt.clamp(min=dt_init_floor)
         with torch.no_grad():
-            self.dt_proj.bias.copy_(dt + torch.log(-torch.expm1(-dt)))
+            self.dt_proj.bias.copy_(inverse(dt))
 
     def project(self, tokens: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """Per-token scan inputs: ``(b, d_inner, L)`` -> delta ``(b, d_inner, L)``, B and C ``(b, N, L)``."""
         x_dbl = self.x_proj.weight @ tokens
         dt_low, B, C = x_dbl.split([self.dt_rank, self.d_state, self.d_state], dim=1)
-        delta = softplus(self.dt_proj.weight @ dt_low + self.dt_proj.bias.unsqueeze(-1))
+        activation = DELTA_ACTIVATIONS[self.delta_activation][0]
+        delta = activation(self.dt_proj.weight @ dt_low + self.dt_proj.bias.unsqueeze(-1))
         return delta, B, C
 
     @property
@@ -87,6 +118,10 @@ class LiteSS2D(nn.Module):
     With ``shared_directions=True`` one S6 core serves all four directions ("Lite"). Its delta, B
     and C do not depend on the direction, so they are projected once per token and only reordered.
     ``shared_directions=False`` keeps four cores (the *unshared directions* ablation, as VMamba).
+    ``scan_stride=2`` scans four interleaved sub-grids, one direction each (EfficientVMamba's
+    ES2D): every token is scanned once instead of four times, for a quarter of the scan's work.
+    ``norm_layer="batchnorm"`` normalises the merged output with BatchNorm, channels first, where
+    LayerNorm needs the tokens channels last.
     """
 
     def __init__(
@@ -99,16 +134,22 @@ class LiteSS2D(nn.Module):
         shared_directions: bool = True,
         scan_backend: ScanBackend = "fused",
         scan_chunk_size: int = 8,
+        scan_stride: int = 1,
+        norm_layer: NormKind = "layernorm",
+        delta_activation: DeltaActivation = "softplus",
     ) -> None:
         super().__init__()
         if scan_backend not in SCAN_BACKENDS:
             raise ValueError(f"unknown scan backend {scan_backend!r}; choose one of {SCAN_BACKENDS}")
+        if scan_stride not in (1, 2):
+            raise ValueError(f"scan_stride must be 1 or 2, got {scan_stride}")
         d_inner = int(expand * dim)
         self.d_inner = d_inner
         self.d_state = d_state
         self.shared_directions = shared_directions
         self.scan_backend: ScanBackend = scan_backend
         self.scan_chunk_size = scan_chunk_size
+        self.scan_stride = scan_stride
         pad = conv_kernel // 2
         self.in_proj = nn.Conv2d(dim, d_inner, 1, bias=False)
         self.row_conv = nn.Conv2d(d_inner, d_inner, (1, conv_kernel), padding=(0, pad), groups=d_inner)
@@ -116,8 +157,11 @@ class LiteSS2D(nn.Module):
         self.act = nn.SiLU()
         dt_rank = dt_rank or math.ceil(dim / 16)
         num_cores = 1 if shared_directions else NUM_DIRECTIONS
-        self.cores = nn.ModuleList(S6Core(d_inner, d_state, dt_rank) for _ in range(num_cores))
-        self.out_norm = nn.LayerNorm(d_inner)
+        self.cores = nn.ModuleList(
+            S6Core(d_inner, d_state, dt_rank, delta_activation=delta_activation) for _ in range(num_cores)
+        )
+        map_norm(norm_layer, d_inner)  # validates the kind
+        self.out_norm = nn.LayerNorm(d_inner) if norm_layer == "layernorm" else nn.BatchNorm1d(d_inner)
         self.out_proj = nn.Linear(d_inner, dim, bias=False)
 
     def forward(self, x: Tensor) -> Tensor:
@@ -138,9 +182,14 @@ class LiteSS2D(nn.Module):
                 width,
                 backend=self.scan_backend,
                 chunk_size=self.scan_chunk_size,
+                stride=self.scan_stride,
+                channels_last=isinstance(self.out_norm, nn.LayerNorm),
             )
-        y = self.out_proj(self.out_norm(y.transpose(1, 2)))
-        return y.transpose(1, 2).reshape(batch, dim, height, width)
+        if isinstance(self.out_norm, nn.LayerNorm):
+            y = self.out_proj(self.out_norm(y)).transpose(1, 2)
+        else:  # channels first throughout: BatchNorm1d takes (b, d, L), the projection is a product
+            y = self.out_proj.weight @ self.out_norm(y)
+        return y.reshape(batch, dim, height, width)
 
 
 class DepthwiseSeparable(nn.Sequential):
@@ -163,10 +212,11 @@ class ConvBranch(nn.Sequential):
         super().__init__(*(DepthwiseSeparable(dim, dim) for _ in range(depth)))
 
 
-def channel_shuffle(x: Tensor, groups: int) -> Tensor:
-    """Interleave the channels of ``groups`` equal groups (ShuffleNet)."""
-    batch, channels, height, width = x.shape
-    return x.view(batch, groups, channels // groups, height, width).transpose(1, 2).reshape(x.shape)
+def concat_shuffled(parts: Sequence[Tensor]) -> Tensor:
+    """Concatenate equal-width maps along channels and shuffle them (ShuffleNet, ``len(parts)``
+    groups): channel ``k * len(parts) + i`` is channel ``k`` of part ``i``. One stack, where
+    concatenating and then shuffling moves the data twice."""
+    return torch.stack(list(parts), dim=2).flatten(1, 2)
 
 
 class LiteConvSSMBlock(nn.Module):
@@ -187,6 +237,9 @@ class LiteConvSSMBlock(nn.Module):
         conv_depth: int = 2,
         scan_backend: ScanBackend = "fused",
         scan_chunk_size: int = 8,
+        scan_stride: int = 1,
+        norm_layer: NormKind = "layernorm",
+        delta_activation: DeltaActivation = "softplus",
     ) -> None:
         super().__init__()
         if not use_ssm:
@@ -196,7 +249,7 @@ class LiteConvSSMBlock(nn.Module):
         if dim % 2:
             raise ValueError(f"block width must be even to split between the branches, got {dim}")
         half = dim // 2
-        self.norm = LayerNorm2d(half)
+        self.norm = map_norm(norm_layer, half)
         self.ssm = LiteSS2D(
             half,
             d_state=d_state,
@@ -204,6 +257,9 @@ class LiteConvSSMBlock(nn.Module):
             shared_directions=shared_directions,
             scan_backend=scan_backend,
             scan_chunk_size=scan_chunk_size,
+            scan_stride=scan_stride,
+            norm_layer=norm_layer,
+            delta_activation=delta_activation,
         )
         self.conv = ConvBranch(half, conv_depth)
 
@@ -211,31 +267,30 @@ class LiteConvSSMBlock(nn.Module):
         if self.ssm is None:
             return x + self.conv(x)
         global_half, local_half = x.chunk(2, dim=1)
-        out = torch.cat([self.ssm(self.norm(global_half)), self.conv(local_half)], dim=1)
-        return x + channel_shuffle(out, 2)
+        return x + concat_shuffled([self.ssm(self.norm(global_half)), self.conv(local_half)])
 
 
 class PatchEmbed(nn.Sequential):
-    """Stride-4 patch embedding as two 3x3 stride-2 convs (VMamba v2's stem), then LayerNorm.
+    """Stride-4 patch embedding as two 3x3 stride-2 convs (VMamba v2's stem), then a norm.
 
     Overlapping patches keep the edges of small, far boxes that a 4x4 patchify would cut.
     """
 
-    def __init__(self, in_chans: int, dim: int) -> None:
+    def __init__(self, in_chans: int, dim: int, norm_layer: NormKind = "layernorm") -> None:
         super().__init__(
             nn.Conv2d(in_chans, dim // 2, 3, stride=2, padding=1, bias=False),
             nn.BatchNorm2d(dim // 2),
             nn.SiLU(),
             nn.Conv2d(dim // 2, dim, 3, stride=2, padding=1),
-            LayerNorm2d(dim),
+            map_norm(norm_layer, dim),
         )
 
 
 class PatchMerging(nn.Sequential):
-    """Halve H and W, double C: LayerNorm, then a 2x2 stride-2 conv (= concat 2x2 + linear)."""
+    """Halve H and W, double C: a norm, then a 2x2 stride-2 conv (= concat 2x2 + linear)."""
 
-    def __init__(self, dim: int, out_dim: int) -> None:
-        super().__init__(LayerNorm2d(dim), nn.Conv2d(dim, out_dim, 2, stride=2, bias=False))
+    def __init__(self, dim: int, out_dim: int, norm_layer: NormKind = "layernorm") -> None:
+        super().__init__(map_norm(norm_layer, dim), nn.Conv2d(dim, out_dim, 2, stride=2, bias=False))
 
 
 class EdgeNavMambaStage(nn.Module):
@@ -243,7 +298,8 @@ class EdgeNavMambaStage(nn.Module):
 
     def __init__(self, in_dim: int, dim: int, depth: int, downsample: bool, **block_kwargs) -> None:
         super().__init__()
-        self.downsample = PatchMerging(in_dim, dim) if downsample else nn.Identity()
+        norm_layer = block_kwargs.get("norm_layer", "layernorm")
+        self.downsample = PatchMerging(in_dim, dim, norm_layer) if downsample else nn.Identity()
         self.blocks = nn.Sequential(*(LiteConvSSMBlock(dim, **block_kwargs) for _ in range(depth)))
 
     def forward(self, x: Tensor) -> Tensor:
@@ -304,6 +360,15 @@ class EdgeNavMamba(nn.Module):
     ``scan_backend`` (see :mod:`.selective_scan`): ``"fused"``, the default, runs the C++ CPU
     kernel where it can (eager, CPU tensors, built) and the chunked scan elsewhere: on GPUs and
     in every export. ``"chunked"`` always runs the chunked scan; ``"loop"`` is the test oracle.
+
+    ``scan_strides`` sets each stage's scan: 1 scans every token in four directions (the paper's
+    LiteSS2D), 2 scans interleaved sub-grids one direction each (see :class:`LiteSS2D`). The last
+    stage's map can be odd, so it always scans with stride 1.
+
+    ``norm_layer`` (LayerNorm, as VMamba, or BatchNorm) is the norm of the patch embedding, the
+    patch merging and the SSM branch; ``delta_activation`` (softplus, as Mamba, or ELU + 1) maps
+    the S6 step. BatchNorm and ELU + 1 are the edge student's choices: both cost less in
+    onnxruntime (see README, "The edge student").
     """
 
     def __init__(
@@ -321,14 +386,22 @@ class EdgeNavMamba(nn.Module):
         conv_depth: int = 2,
         scan_backend: ScanBackend = "fused",
         scan_chunk_size: int = 8,
+        scan_strides: Sequence[int] = (1, 1, 1, 1),
+        norm_layer: NormKind = "layernorm",
+        delta_activation: DeltaActivation = "softplus",
     ) -> None:
         super().__init__()
-        if len(dims) != 4 or len(depths) != 4:
-            raise ValueError(f"dims and depths need four entries (one per stage), got {dims} and {depths}")
+        if len(dims) != 4 or len(depths) != 4 or len(scan_strides) != 4:
+            raise ValueError(
+                f"dims, depths and scan_strides need four entries (one per stage), got {dims}, {depths}, {scan_strides}"
+            )
+        if scan_strides[3] != 1:
+            # At inputs that are multiples of 32, only the last map can have an odd side.
+            raise ValueError(f"the last stage cannot take a strided scan (its map may be odd), got {scan_strides}")
         self.num_classes = num_classes
         self.in_chans = in_chans
         self.dims = tuple(dims)
-        self.patch_embed = PatchEmbed(in_chans, dims[0])
+        self.patch_embed = PatchEmbed(in_chans, dims[0], norm_layer)
         block_kwargs = dict(
             d_state=d_state,
             expand=expand,
@@ -337,9 +410,13 @@ class EdgeNavMamba(nn.Module):
             conv_depth=conv_depth,
             scan_backend=scan_backend,
             scan_chunk_size=scan_chunk_size,
+            norm_layer=norm_layer,
+            delta_activation=delta_activation,
         )
         self.stages = nn.ModuleList(
-            EdgeNavMambaStage(dims[max(i - 1, 0)], dims[i], depths[i], downsample=i > 0, **block_kwargs)
+            EdgeNavMambaStage(
+                dims[max(i - 1, 0)], dims[i], depths[i], downsample=i > 0, scan_stride=scan_strides[i], **block_kwargs
+            )
             for i in range(4)
         )
         self.head = DetectionHead(dims, num_classes, head_dim, head_depth)
@@ -402,12 +479,17 @@ default_cfgs = generate_default_cfgs(
         "edgenavmamba_student": _cfg(),
         "edgenavmamba_student_nossm": _cfg(),
         "edgenavmamba_student_unshared": _cfg(),
+        "edgenavmamba_student_strided": _cfg(),
+        "edgenavmamba_student_edge": _cfg(),
         "edgenavmamba_tiny": _cfg(),
     }
 )
 
 _STUDENT = dict(dims=(32, 64, 128, 256), depths=(2, 2, 4, 2), head_dim=96)
 _TEACHER = dict(dims=(64, 128, 256, 512), depths=(2, 2, 4, 2), head_dim=192)
+#: Per-stage scan strides of the strided student.
+STRIDED_SCANS = (2, 2, 2, 1)
+_EDGE = dict(scan_strides=STRIDED_SCANS, norm_layer="batchnorm", delta_activation="elu_plus_one")
 
 
 @register_model
@@ -433,6 +515,22 @@ def edgenavmamba_student_unshared(pretrained: bool = False, **kwargs) -> EdgeNav
     """Ablation: the student with four S6 cores per LiteSS2D, one per direction (as VMamba)."""
     args = {**_STUDENT, "shared_directions": False, **kwargs}
     return _create_edgenavmamba("edgenavmamba_student_unshared", pretrained, **args)
+
+
+@register_model
+def edgenavmamba_student_strided(pretrained: bool = False, **kwargs) -> EdgeNavMamba:
+    """The student with strided scans in stages 1-3 (EfficientVMamba's ES2D): each token is
+    scanned once instead of four times there, for the edge latency budget."""
+    args = {**_STUDENT, "scan_strides": STRIDED_SCANS, **kwargs}
+    return _create_edgenavmamba("edgenavmamba_student_strided", pretrained, **args)
+
+
+@register_model
+def edgenavmamba_student_edge(pretrained: bool = False, **kwargs) -> EdgeNavMamba:
+    """The edge student: the strided student with BatchNorm for LayerNorm and ELU + 1 for softplus,
+    the three choices that make it cheap in onnxruntime (see README, "The edge student")."""
+    args = {**_STUDENT, **_EDGE, **kwargs}
+    return _create_edgenavmamba("edgenavmamba_student_edge", pretrained, **args)
 
 
 @register_model

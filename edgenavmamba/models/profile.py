@@ -45,9 +45,11 @@ def fp32_size_mb(model: nn.Module) -> float:
     return numel * 4 / BYTES_PER_MB
 
 
-def scan_macs(d_inner: int, d_state: int, length: int) -> int:
-    """VMamba's count for one LiteSS2D call: four directions of ``9 L D N + L D``."""
-    return NUM_DIRECTIONS * (9 * length * d_inner * d_state + length * d_inner)
+def scan_macs(d_inner: int, d_state: int, length: int, stride: int = 1) -> int:
+    """VMamba's count for one LiteSS2D call: four directions of ``9 L D N + L D``, where a strided
+    scan's directions each cover ``L / stride**2`` tokens."""
+    steps = length // stride**2
+    return NUM_DIRECTIONS * (9 * steps * d_inner * d_state + steps * d_inner)
 
 
 def profile_model(model: nn.Module, name: str, input_size: tuple[int, int] = (224, 224)) -> ModelProfile:
@@ -57,7 +59,7 @@ def profile_model(model: nn.Module, name: str, input_size: tuple[int, int] = (22
     def record(module: nn.Module, args: tuple, _output: object) -> None:
         assert isinstance(module, LiteSS2D)
         height, width = args[0].shape[-2:]
-        calls.append(scan_macs(module.d_inner, module.d_state, height * width))
+        calls.append(scan_macs(module.d_inner, module.d_state, height * width, module.scan_stride))
 
     hooks = [m.register_forward_hook(record) for m in model.modules() if isinstance(m, LiteSS2D)]
     counter = FlopCounterMode(display=False)

@@ -52,6 +52,12 @@ def softplus(x: Tensor) -> Tensor:
     return torch.relu(x) + torch.log1p(torch.exp(-torch.abs(x)))
 
 
+def elu_plus_one(x: Tensor) -> Tensor:
+    """``ELU(x) + 1``: ``exp(x)`` below 0, ``x + 1`` above. Positive and smooth like softplus, with
+    the same exponential tail, but log-free: onnxruntime's Log is scalar code, about 6x its Exp."""
+    return torch.relu(x) + torch.exp(torch.clamp(x, max=0.0))
+
+
 def _check_backend(backend: str) -> None:
     if backend not in SCAN_BACKENDS:
         raise ValueError(f"unknown scan backend {backend!r}; choose one of {SCAN_BACKENDS}")
@@ -238,33 +244,59 @@ def _carry_across_chunks(end: Tensor, decay: Tensor) -> Tensor:
 # --------------------------------------------------------------------------------------------
 # Four-direction 2-D scan (LiteSS2D)
 # --------------------------------------------------------------------------------------------
-def direction_order(height: int, width: int) -> np.ndarray:
-    """Token ids in scan order for each direction, ``(4, height * width)``.
+def direction_order(height: int, width: int, stride: int = 1) -> np.ndarray:
+    """Token ids in scan order for each direction, ``(4, height * width // stride**2)``.
 
     0: row-major, 1: row-major reversed, 2: column-major, 3: column-major reversed.
+
+    With ``stride`` 2 the scan is strided (EfficientVMamba's ES2D): the map is cut into four
+    interleaved sub-grids (every other row and column, from offsets (0, 0), (0, 1), (1, 0), (1, 1))
+    and sub-grid ``g`` is scanned in direction ``g`` only, so every token is scanned once, not four
+    times.
     """
-    ids = np.arange(height * width)
-    columns = ids.reshape(height, width).T.reshape(-1)
-    return np.stack([ids, ids[::-1], columns, columns[::-1]])
+    if stride == 1:
+        ids = np.arange(height * width)
+        columns = ids.reshape(height, width).T.reshape(-1)
+        return np.stack([ids, ids[::-1], columns, columns[::-1]])
+    if stride != 2:
+        raise ValueError(f"scan stride must be 1 or 2, got {stride}")
+    if height % 2 or width % 2:
+        raise ValueError(f"a strided scan needs an even map, got {height} x {width}")
+    grid = np.arange(height * width).reshape(height, width)
+    orders = []
+    for g, sub_order in enumerate(direction_order(height // 2, width // 2)):
+        sub_grid = grid[g // 2 :: 2, g % 2 :: 2].reshape(-1)
+        orders.append(sub_grid[sub_order])
+    return np.stack(orders)
+
+
+def scans_per_token(stride: int) -> int:
+    """How many of the four direction scans visit each token."""
+    return NUM_DIRECTIONS // stride**2
 
 
 @functools.lru_cache(maxsize=64)
-def _chunk_indices(height: int, width: int, chunk: int) -> tuple[np.ndarray, np.ndarray]:
+def _chunk_indices(height: int, width: int, chunk: int, stride: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """Gather indices between token order and the chunk layout ``(chunk, 4, num_chunks)``.
 
     ``expand[k, g, j]`` is the token at position ``j * chunk + k`` of direction ``g`` (positions
-    past the end point at an extra token, id ``L``); ``merge[g, t]`` is where token ``t`` of
-    direction ``g`` lands in the flattened chunk layout. Built in numpy, so that tracing for
-    export sees constants.
+    past the end point at an extra token, id ``L``); ``merge[v, t]`` is where the ``v``-th visit
+    of token ``t`` lands in the flattened chunk layout (four visits per token, or one when the
+    scan is strided). Built in numpy, so that tracing for export sees constants.
     """
     length = height * width
-    num_chunks = -(-length // chunk)
-    order = np.pad(direction_order(height, width), ((0, 0), (0, num_chunks * chunk - length)), constant_values=length)
-    expand = order.reshape(NUM_DIRECTIONS, num_chunks, chunk).transpose(2, 0, 1)
-    position = np.empty((NUM_DIRECTIONS, length), dtype=np.int64)
-    np.put_along_axis(position, order[:, :length], np.arange(length)[None].repeat(NUM_DIRECTIONS, 0), axis=1)
-    j, k = position // chunk, position % chunk
-    merge = k * (NUM_DIRECTIONS * num_chunks) + np.arange(NUM_DIRECTIONS)[:, None] * num_chunks + j
+    order = direction_order(height, width, stride)
+    steps = order.shape[1]
+    num_chunks = -(-steps // chunk)
+    padded = np.pad(order, ((0, 0), (0, num_chunks * chunk - steps)), constant_values=length)
+    expand = padded.reshape(NUM_DIRECTIONS, num_chunks, chunk).transpose(2, 0, 1)
+    j, k = np.arange(steps) // chunk, np.arange(steps) % chunk
+    flat_position = k * (NUM_DIRECTIONS * num_chunks) + np.arange(NUM_DIRECTIONS)[:, None] * num_chunks + j
+    visits = scans_per_token(stride)
+    merge = np.empty((visits, length), dtype=np.int64)
+    # Directions visit disjoint tokens when strided; otherwise direction g is the g-th visit.
+    visit = np.arange(NUM_DIRECTIONS)[:, None].repeat(steps, 1) % visits
+    merge[visit, order] = flat_position
     return np.ascontiguousarray(expand), merge
 
 
@@ -280,6 +312,8 @@ def selective_scan_2d(
     *,
     backend: ScanBackend = "chunked",
     chunk_size: int = 8,
+    stride: int = 1,
+    channels_last: bool = False,
 ) -> Tensor:
     """Scan a feature map in four directions and merge (sum) the results back onto the tokens.
 
@@ -290,35 +324,38 @@ def selective_scan_2d(
         A: ``(1 | 4, dim, state)``.
         B, C: ``(batch, state, L)`` or ``(batch, 4, state, L)``, like ``delta``.
         D: ``(1 | 4, dim)``.
+        stride: 1 scans every token in all four directions; 2 scans each of four interleaved
+            sub-grids in one direction (see :func:`direction_order`), a quarter of the work.
+        channels_last: return ``(batch, L, dim)``, the layout the chunked scan ends in and the
+            next LayerNorm wants, instead of ``(batch, dim, L)``.
 
     Returns:
-        ``(batch, dim, L)``: the sum over directions of each direction's output at that token.
+        ``(batch, dim, L)`` (or ``(batch, L, dim)``): the sum over the directions that visit a token of
+        their outputs there.
     """
     _check_backend(backend)
     per_direction = delta.ndim == 4
-    # Every direction sees the same u at a token, so the skip terms merge into one.
-    d_term = (D.sum(0) * (NUM_DIRECTIONS // D.shape[0])).unsqueeze(-1) * u
+    order_np = direction_order(height, width, stride)
+    skip_scale = _skip_scale(D, order_np, stride)  # (dim, 1 | L)
     if backend == "loop":
-        order = torch.from_numpy(direction_order(height, width).copy()).to(u.device)
+        order = torch.from_numpy(order_np.copy()).to(u.device)
 
-        def expand(t: Tensor) -> Tensor:  # -> (b, 4, x, L) in scan order
-            return (
-                t[..., order].movedim(-2, 1)
-                if t.ndim == 3
-                else torch.stack([t[:, g, :, order[g]] for g in range(NUM_DIRECTIONS)], dim=1)
-            )
+        def expand(t: Tensor) -> Tensor:  # -> (b, 4, x, steps) in scan order
+            return torch.stack([(t if t.ndim == 3 else t[:, g])[..., order[g]] for g in range(NUM_DIRECTIONS)], dim=1)
 
         y = _scan_loop(expand(u), expand(delta), A, expand(B), expand(C))
         merged = torch.zeros_like(u)
         for g in range(NUM_DIRECTIONS):
             merged[..., order[g]] += y[:, g]
-        return merged + d_term
+        merged = merged + skip_scale * u
+        return merged.transpose(1, 2) if channels_last else merged
     if backend == "fused" and fused_scan.usable(u, delta, A, B, C):
-        return _fused_scan_2d(u, delta, A, B, C, height, width) + d_term
+        y = _fused_scan_2d(u, delta, A, B, C, order_np) + (skip_scale * u).transpose(1, 2)
+        return y if channels_last else y.transpose(1, 2)
 
-    expand_np, merge_np = _chunk_indices(height, width, chunk_size)
+    expand_np, merge_np = _chunk_indices(height, width, chunk_size, stride)
     length = height * width
-    padded = length % chunk_size != 0
+    padded = order_np.shape[1] % chunk_size != 0
     layout = expand_np.shape
     if per_direction:  # direction g reads its own inputs: offset its ids into the flattened (4, L) axis
         expand_np = expand_np + np.arange(NUM_DIRECTIONS).reshape(1, -1, 1) * (length + padded)
@@ -330,14 +367,16 @@ def selective_scan_2d(
 
     # With one core, a token's decay and drive do not depend on the scan direction: compute them
     # once per token (token-major, so every gather moves whole rows), then reorder.
+    u = u.permute(2, 0, 1)  # (L, b, d)
     if per_direction:
-        delta, du = delta.permute(1, 3, 0, 2), (delta * u.unsqueeze(1)).permute(1, 3, 0, 2)  # (4, L, b, d)
+        delta = delta.permute(1, 3, 0, 2)  # (4, L, b, d)
         B, C = B.permute(1, 3, 0, 2), C.permute(1, 3, 0, 2)  # (4, L, b, N)
         A_ = A.unsqueeze(1).unsqueeze(1)  # (4, 1, 1, d, N)
     else:
-        delta, du = delta.permute(2, 0, 1), (delta * u).permute(2, 0, 1)  # (L, b, d)
+        delta = delta.permute(2, 0, 1)  # (L, b, d)
         B, C = B.permute(2, 0, 1), C.permute(2, 0, 1)  # (L, b, N)
         A_ = A[0]
+    du = delta * u
     decay = torch.exp(delta.unsqueeze(-1) * A_)
     drive = du.unsqueeze(-1) * B.unsqueeze(-2)
 
@@ -348,19 +387,34 @@ def selective_scan_2d(
             t = F.pad(t, (0, 0) * (t.ndim - 1 - token_axis) + (0, 1))
         return t.flatten(0, token_axis).index_select(0, expand_index).unflatten(0, layout)
 
-    y = _chunked_core(gather(decay), gather(drive), gather(C))
-    y = y.flatten(0, 2).index_select(0, merge_index).unflatten(0, (NUM_DIRECTIONS, length)).sum(0)
-    return y.permute(1, 2, 0) + d_term
+    y = _chunked_core(gather(decay), gather(drive), gather(C)).flatten(0, 2).index_select(0, merge_index)
+    y = y.unflatten(0, (-1, length)).sum(0) if scans_per_token(stride) > 1 else y
+    y = y + skip_scale.T.unsqueeze(1) * u  # (L, b, d)
+    return y.permute(1, 0, 2) if channels_last else y.permute(1, 2, 0)
 
 
-def _fused_scan_2d(u: Tensor, delta: Tensor, A: Tensor, B: Tensor, C: Tensor, height: int, width: int) -> Tensor:
+def _skip_scale(D: Tensor, order: np.ndarray, stride: int) -> Tensor:
+    """The skip term's factor on ``u``, ``(dim, 1)`` or per token ``(dim, L)``: the sum of ``D``
+    over the scans that visit a token (every visit sees the same ``u``)."""
+    if D.shape[0] == 1 or stride == 1:
+        return (D.sum(0) * (scans_per_token(stride) // D.shape[0])).unsqueeze(-1)
+    # One core per direction and one direction per token: each token takes its own core's D.
+    group = np.empty(order.size, dtype=np.int64)
+    for g, tokens in enumerate(order):
+        group[tokens] = g
+    return D.T[:, torch.from_numpy(group).to(D.device)]
+
+
+def _fused_scan_2d(u: Tensor, delta: Tensor, A: Tensor, B: Tensor, C: Tensor, order: np.ndarray) -> Tensor:
     """The four directions through the fused kernel, which reads each direction's tokens in its
-    own order from the token-order inputs (no reordered copies); the directions are summed."""
-    order = torch.from_numpy(direction_order(height, width).copy())
+    own order from the token-order inputs (no reordered copies); the directions are summed.
+    Returns ``(batch, L, dim)``."""
 
     def token_major(t: Tensor) -> Tensor:  # (b, x, L) or (b, 4, x, L) -> (b, 1 | 4, L, x)
         return (t.unsqueeze(1) if t.ndim == 3 else t).transpose(-1, -2)
 
     drive = delta * (u if delta.ndim == 3 else u.unsqueeze(1))
-    y = fused_scan.fused_scan(token_major(delta), token_major(drive), A, token_major(B), token_major(C), order)
-    return y.sum(1).transpose(1, 2)
+    y = fused_scan.fused_scan(
+        token_major(delta), token_major(drive), A, token_major(B), token_major(C), torch.from_numpy(order.copy())
+    )
+    return y.sum(1)

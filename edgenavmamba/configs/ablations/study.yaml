@@ -29,3 +29,7 @@ runs:
     configs: [student.yaml, ablations/student_d4.yaml]
   - name: student_d16
     configs: [student.yaml, ablations/student_d16.yaml]
+  - name: student_strided
+    configs: [student.yaml, ablations/student_strided.yaml]
+  - name: student_edge
+    configs: [student.yaml, ablations/student_edge.yaml]

@@ -9,13 +9,15 @@
 // Every sequence (b, g) reads its tokens in its own order: scan step t of group g is token
 // order[g][t]. Inputs are in token order and may be shared by all groups (LiteSS2D's one core
 // for four directions), so no reordered copies are made. Outputs and gradients are per group,
-// in token order; the caller sums over groups where inputs were shared.
+// in token order; the caller sums over groups where inputs were shared. A group may scan fewer
+// steps than there are tokens (a strided scan visits a quarter of them); the tokens it never
+// visits get zero outputs and gradients.
 //
 // Layouts (row-major, contiguous):
 //   delta, drive:  (batch, 1 | groups, length, dim)   drive = delta * u
 //   B, C:          (batch, 1 | groups, length, state)
 //   A:             (1 | groups, state, dim)
-//   order:         (groups, length) int64
+//   order:         (groups, steps) int64, steps <= length
 //   y, grads:      (batch, groups, length, dim | state)
 //   checkpoints:   (batch, groups, segments, state, dim)
 #include <torch/extension.h>
@@ -31,7 +33,7 @@ namespace {
 constexpr int64_t kSegment = 64;
 
 struct Shape {
-  int64_t batch, groups, input_groups, a_groups, length, dim, state, segments;
+  int64_t batch, groups, input_groups, a_groups, length, steps, dim, state, segments;
 };
 
 // Pointers to one sequence's inputs; row(t) is the token its scan step t reads.
@@ -53,7 +55,7 @@ Sequence<T> sequence(const T* delta, const T* drive, const T* A, const T* B, con
                      B + rows * shape.state,
                      C + rows * shape.state,
                      A + ga * shape.state * shape.dim,
-                     order + g * shape.length,
+                     order + g * shape.steps,
                      shape.dim,
                      shape.state};
 }
@@ -68,7 +70,7 @@ void scan_forward_kernel(const T* delta, const T* drive, const T* A, const T* B,
       const auto seq = sequence(delta, drive, A, B, C, order, shape, s / shape.groups, s % shape.groups);
       T* ys = y + s * L * D;
       std::fill(h.begin(), h.end(), T(0));
-      for (int64_t t = 0; t < L; ++t) {
+      for (int64_t t = 0; t < shape.steps; ++t) {
         if (t % kSegment == 0) {
           std::copy(h.begin(), h.end(), checkpoints + (s * shape.segments + t / kSegment) * N * D);
         }
@@ -111,7 +113,7 @@ void scan_backward_kernel(const T* grad_y, const T* delta, const T* drive, const
       std::fill(grad_h.begin(), grad_h.end(), T(0));
       std::fill(g_A, g_A + ND, T(0));
       for (int64_t segment = shape.segments - 1; segment >= 0; --segment) {
-        const int64_t t0 = segment * kSegment, t1 = std::min(L, t0 + kSegment);
+        const int64_t t0 = segment * kSegment, t1 = std::min(shape.steps, t0 + kSegment);
         // Recompute this segment's decays and states from its checkpoint.
         const T* checkpoint = checkpoints + (s * shape.segments + segment) * ND;
         std::copy(checkpoint, checkpoint + ND, states.begin());
@@ -174,15 +176,22 @@ void scan_backward_kernel(const T* grad_y, const T* delta, const T* drive, const
 Shape shape_of(const at::Tensor& delta, const at::Tensor& A, const at::Tensor& order) {
   TORCH_CHECK(delta.dim() == 4 && A.dim() == 3 && order.dim() == 2, "expected 4-d delta, 3-d A, 2-d order");
   TORCH_CHECK(order.scalar_type() == at::kLong, "order must be int64");
-  const int64_t length = delta.size(2);
-  return Shape{delta.size(0), order.size(0), delta.size(1), A.size(0), length, delta.size(3), A.size(1),
-               (length + kSegment - 1) / kSegment};
+  const int64_t length = delta.size(2), steps = order.size(1);
+  TORCH_CHECK(steps <= length, "order has more steps than there are tokens");
+  return Shape{delta.size(0), order.size(0), delta.size(1), A.size(0), length, steps, delta.size(3), A.size(1),
+               (steps + kSegment - 1) / kSegment};
+}
+
+// Outputs for every token: zero-filled where some tokens are never visited.
+at::Tensor per_token(const Shape& shape, int64_t last, const at::Tensor& like) {
+  const std::vector<int64_t> size{shape.batch, shape.groups, shape.length, last};
+  return shape.steps < shape.length ? at::zeros(size, like.options()) : at::empty(size, like.options());
 }
 
 std::vector<at::Tensor> scan_forward(const at::Tensor& delta, const at::Tensor& drive, const at::Tensor& A,
                                      const at::Tensor& B, const at::Tensor& C, const at::Tensor& order) {
   const Shape shape = shape_of(delta, A, order);
-  auto y = at::empty({shape.batch, shape.groups, shape.length, shape.dim}, delta.options());
+  auto y = per_token(shape, shape.dim, delta);
   auto checkpoints =
       at::empty({shape.batch, shape.groups, shape.segments, shape.state, shape.dim}, delta.options());
   AT_DISPATCH_FLOATING_TYPES(delta.scalar_type(), "selective_scan_forward", [&] {
@@ -197,11 +206,8 @@ std::vector<at::Tensor> scan_backward(const at::Tensor& grad_y, const at::Tensor
                                       const at::Tensor& A, const at::Tensor& B, const at::Tensor& C,
                                       const at::Tensor& order, const at::Tensor& checkpoints) {
   const Shape shape = shape_of(delta, A, order);
-  const auto per_group = [&](int64_t last) {
-    return at::empty({shape.batch, shape.groups, shape.length, last}, delta.options());
-  };
-  auto grad_delta = per_group(shape.dim), grad_drive = per_group(shape.dim);
-  auto grad_B = per_group(shape.state), grad_C = per_group(shape.state);
+  auto grad_delta = per_token(shape, shape.dim, delta), grad_drive = per_token(shape, shape.dim, delta);
+  auto grad_B = per_token(shape, shape.state, delta), grad_C = per_token(shape, shape.state, delta);
   auto grad_A_part = at::empty({shape.batch, shape.groups, shape.state, shape.dim}, delta.options());
   AT_DISPATCH_FLOATING_TYPES(delta.scalar_type(), "selective_scan_backward", [&] {
     scan_backward_kernel<scalar_t>(
