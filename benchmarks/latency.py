@@ -26,6 +26,8 @@ DEFAULT_MODELS = [
     *(("edgenavmamba_teacher", d) for d in (1, 4, 16)),
     ("edgenavmamba_student_nossm", DEFAULT_D_STATE),
     ("edgenavmamba_student_unshared", DEFAULT_D_STATE),
+    ("edgenavmamba_student_strided", DEFAULT_D_STATE),
+    ("edgenavmamba_student_edge", DEFAULT_D_STATE),
 ]
 
 

@@ -265,21 +265,25 @@ def ablations_table() -> str | None:
     return text + _provenance(record)
 
 
-def shipped_table() -> str | None:
-    """The shipped student: ONNX against its checkpoint through ``edgenav evaluate``."""
-    record = _load("shipped_weights")
-    if record is None:
-        return None
-    rows = []
-    for label, key in (("ONNX (`edgenavmamba_student.onnx`)", "student_onnx"), ("checkpoint", "student_ckpt")):
-        result = record[key]
-        rows.append([label, f"{result['map50']:.4f}", f"{result['map50_95']:.4f}"])
-    delta = record["abs_difference"]
-    rows.append(["difference", f"{delta['map50']:.4f}", f"{delta['map50_95']:.4f}"])
-    verdict = "within" if record["within_tolerance"] else "outside"
-    text = _table(["shipped student", "mAP@0.5", "mAP@0.5:0.95"], rows)
-    text += f"\nThe difference is {verdict} the ±{record['tolerance']} tolerance.\n"
-    return text + _provenance(record)
+def _shipped_table(name: str, prefix: str, shipped_as: str) -> Callable[[], str | None]:
+    """A shipped student: its ONNX file against its checkpoint through ``edgenav evaluate``."""
+
+    def table() -> str | None:
+        record = _load(name)
+        if record is None:
+            return None
+        rows = []
+        for label, key in ((f"ONNX (`{shipped_as}.onnx`)", f"{prefix}_onnx"), ("checkpoint", f"{prefix}_ckpt")):
+            result = record[key]
+            rows.append([label, f"{result['map50']:.4f}", f"{result['map50_95']:.4f}"])
+        delta = record["abs_difference" if prefix == "student" else f"{prefix}_abs_difference"]
+        rows.append(["difference", f"{delta['map50']:.4f}", f"{delta['map50_95']:.4f}"])
+        verdict = "within" if record["within_tolerance"] else "outside"
+        text = _table(["shipped student", "mAP@0.5", "mAP@0.5:0.95"], rows)
+        text += f"\nThe difference is {verdict} the ±{record['tolerance']} tolerance.\n"
+        return text + _provenance(record)
+
+    return table
 
 
 def nav_throughput_table() -> str | None:
@@ -306,26 +310,34 @@ def _bench_table(name: str) -> Callable[[], str | None]:
     return table
 
 
-def int8_table() -> str | None:
-    record = _load("int8_accuracy")
-    if record is None:
-        return None
-    rows = [
-        [r["precision"], f"{r['file_mb']:.2f}", f"{r['map50']:.4f}", f"{r['map50_95']:.4f}"] for r in record["rows"]
-    ]
-    drop = record["drop"]
-    rows.append(["drop (fp32 - int8)", "", f"{drop['map50']:+.4f}", f"{drop['map50_95']:+.4f}"])
-    return _table(["student ONNX", "file MiB", "mAP@0.5", "mAP@0.5:0.95"], rows) + _provenance(record)
+def _int8_table(name: str, label: str) -> Callable[[], str | None]:
+    """An int8 student against its fp32 ONNX on the val split (``benchmarks/int8_accuracy.py``)."""
+
+    def table() -> str | None:
+        record = _load(name)
+        if record is None:
+            return None
+        rows = [
+            [r["precision"], f"{r['file_mb']:.2f}", f"{r['map50']:.4f}", f"{r['map50_95']:.4f}"] for r in record["rows"]
+        ]
+        drop = record["drop"]
+        rows.append(["drop (fp32 - int8)", "", f"{drop['map50']:+.4f}", f"{drop['map50_95']:+.4f}"])
+        return _table([label, "file MiB", "mAP@0.5", "mAP@0.5:0.95"], rows) + _provenance(record)
+
+    return table
 
 
 TABLES: dict[str, Callable[[], str | None]] = {
-    "int8": int8_table,
+    "int8": _int8_table("int8_accuracy", "student ONNX"),
+    "int8_strided": _int8_table("int8_strided_accuracy", "strided student ONNX"),
     "edge": _bench_table("edge_bench"),
+    "edge_variants": _bench_table("edge_variants_bench"),  # the paper's student against the strided ones
     "scan_layout": _bench_table("scan_layout_bench"),  # the gather against the index-free scan layout
     "int8_variants": _bench_table("int8_variants_bench"),  # ways to build the int8 student
     "int8_storage": _bench_table("int8_storage_bench"),  # how the int8 file stores its constants
     "nav_throughput": nav_throughput_table,
-    "shipped": shipped_table,
+    "shipped": _shipped_table("shipped_weights", "student", "edgenavmamba_student"),
+    "shipped_strided": _shipped_table("shipped_strided_weights", "strided_student", "edgenavmamba_student_strided"),
     "detection": detection_table,
     "ablations": ablations_table,
     "navigation": navigation_table,

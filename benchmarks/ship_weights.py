@@ -1,12 +1,15 @@
-"""Ship trained detectors as package data, and check the shipped ONNX student against its checkpoint.
+"""Ship trained detectors as package data, and check each shipped ONNX student against its checkpoint.
 
     python benchmarks/ship_weights.py --data data/shapes \\
         --student runs/student/checkpoints/best.ckpt --teacher runs/teacher/checkpoints/best.ckpt
+    python benchmarks/ship_weights.py --data data/shapes \\
+        --strided-student runs/student_strided/checkpoints/best.ckpt \\
+        --out benchmarks/results/shipped_strided_weights.json
 
-Exports the student and the teacher to ONNX and to weights-only checkpoints, each with its model
-card, evaluates the ONNX student and its checkpoint on the val split, and moves the files into
-``edgenavmamba/weights/`` only when the two mAPs agree within 0.005 (else exit 1, nothing shipped).
-The figures go to ``benchmarks/results/shipped_weights.json``.
+Exports each detector given to ONNX and to a weights-only checkpoint, each with its model card,
+evaluates every student's ONNX file and its checkpoint on the val split, and moves the files into
+``edgenavmamba/weights/`` only when the two mAPs agree within 0.005 for every student (else exit
+1, nothing shipped). The figures go to ``benchmarks/results/shipped_weights.json`` (or ``--out``).
 """
 
 from __future__ import annotations
@@ -27,6 +30,9 @@ from edgenavmamba.weights import WEIGHTS_DIR
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"
 TOLERANCE = 0.005
+#: The shipped name of each detector this script takes, and whether its ONNX file is checked.
+SHIPPED_AS = {"student": ("edgenavmamba_student", True), "teacher": ("edgenavmamba_teacher", False),
+              "strided_student": ("edgenavmamba_student_strided", True)}  # fmt: skip
 
 
 def run_config(checkpoint: Path) -> str | None:
@@ -35,26 +41,35 @@ def run_config(checkpoint: Path) -> str | None:
     return str(configs[-1]) if configs else None
 
 
+def _shipped_path(result: dict) -> dict:
+    """``result`` naming the shipped file, not its staging copy."""
+    return {**result, "weights": str(Path("edgenavmamba/weights") / Path(result["weights"]).name)}
+
+
 def ship(args: argparse.Namespace) -> int:
-    student_metrics = evaluate(args.student, args.data, args.image_size)
-    teacher_metrics = evaluate(args.teacher, args.data, args.image_size)
+    given = {key: getattr(args, key) for key in SHIPPED_AS if getattr(args, key) is not None}
     # Everything is written beside the shipped files first and moved in only once it checks out.
     staging = Path(tempfile.mkdtemp(prefix=".staging.", dir=WEIGHTS_DIR))
+    checks: dict[str, dict] = {}
     try:
         files = []
-        for name, checkpoint, metrics in (
-            ("edgenavmamba_student", args.student, student_metrics),
-            ("edgenavmamba_teacher", args.teacher, teacher_metrics),
-        ):
+        for key, checkpoint in given.items():
+            name, checked = SHIPPED_AS[key]
+            metrics = evaluate(checkpoint, args.data, args.image_size)
             card_metrics = {"val/map50": metrics["map50"], "val/map50_95": metrics["map50_95"]}
             for fmt in ("onnx", "ckpt"):
                 path = staging / f"{name}.{fmt}"
                 export_checkpoint(checkpoint, path, fmt, args.image_size, card_metrics, run_config(checkpoint))
                 files += [(path, checkpoint), (path.with_name(path.name + ".json"), checkpoint)]
-        onnx_metrics = evaluate(staging / "edgenavmamba_student.onnx", args.data)
-        ckpt_metrics = evaluate(staging / "edgenavmamba_student.ckpt", args.data, args.image_size)
-        delta = {k: abs(onnx_metrics[k] - ckpt_metrics[k]) for k in ("map50", "map50_95")}
-        within = all(d <= TOLERANCE for d in delta.values())
+            if not checked:
+                checks[key] = {"ckpt": metrics}
+                continue
+            onnx_metrics = evaluate(staging / f"{name}.onnx", args.data)
+            ckpt_metrics = evaluate(staging / f"{name}.ckpt", args.data, args.image_size)
+            delta = {k: abs(onnx_metrics[k] - ckpt_metrics[k]) for k in ("map50", "map50_95")}
+            checks[key] = {"onnx": onnx_metrics, "ckpt": ckpt_metrics, "abs_difference": delta,
+                           "within_tolerance": all(d <= TOLERANCE for d in delta.values())}  # fmt: skip
+        within = all(check.get("within_tolerance", True) for check in checks.values())
         shipped = {}
         if within:
             for path, checkpoint in files:
@@ -63,33 +78,34 @@ def ship(args: argparse.Namespace) -> int:
                 print(f"wrote {WEIGHTS_DIR / path.name}")
     finally:
         shutil.rmtree(staging, ignore_errors=True)
-    for result in (onnx_metrics, ckpt_metrics):  # name the shipped files, not the staging copies
-        result["weights"] = str(Path("edgenavmamba/weights") / Path(result["weights"]).name)
-    payload = {
-        "benchmark": "shipped_weights",
-        "data": args.data,
-        "shipped": shipped,
-        "student_onnx": onnx_metrics,
-        "student_ckpt": ckpt_metrics,
-        "teacher_ckpt": teacher_metrics,
-        "abs_difference": delta,
-        "tolerance": TOLERANCE,
-        "within_tolerance": within,
-    }
+    payload = {"benchmark": "shipped_weights", "data": args.data, "shipped": shipped, "tolerance": TOLERANCE,
+               "within_tolerance": within}  # fmt: skip
+    for key, check in checks.items():
+        prefix = "student" if key == "student" else key
+        payload[f"{prefix}_ckpt"] = _shipped_path(check["ckpt"])
+        if "onnx" in check:
+            payload[f"{prefix}_onnx"] = _shipped_path(check["onnx"])
+            payload[f"{prefix}_abs_difference"] = check["abs_difference"]
+            print(f"{SHIPPED_AS[key][0]}: ONNX vs checkpoint, |d mAP@0.5| {check['abs_difference']['map50']:.4f}, "
+                  f"|d mAP@0.5:0.95| {check['abs_difference']['map50_95']:.4f}")  # fmt: skip
+    if "student_abs_difference" in payload:  # the layout the README's table reads
+        payload["abs_difference"] = payload.pop("student_abs_difference")
     write_results(args.out, payload)
-    print(f"wrote {args.out}: ONNX vs checkpoint, |d mAP@0.5| {delta['map50']:.4f}, |d mAP@0.5:0.95| "
-          f"{delta['map50_95']:.4f}" + ("" if within else "; outside the tolerance, nothing shipped"))  # fmt: skip
+    print(f"wrote {args.out}" + ("" if within else "; a student is outside the tolerance, nothing shipped"))
     return 0 if within else 1
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", required=True)
-    parser.add_argument("--student", type=Path, required=True)
-    parser.add_argument("--teacher", type=Path, required=True)
+    parser.add_argument("--student", type=Path, help="checkpoint to ship as edgenavmamba_student")
+    parser.add_argument("--teacher", type=Path, help="checkpoint to ship as edgenavmamba_teacher")
+    parser.add_argument("--strided-student", type=Path, help="checkpoint to ship as edgenavmamba_student_strided")
     parser.add_argument("--image-size", type=int, default=224)
     parser.add_argument("--out", type=Path, default=RESULTS / "shipped_weights.json")
     args = parser.parse_args()
+    if not any(getattr(args, key) for key in SHIPPED_AS):
+        parser.error("give at least one of --student, --teacher, --strided-student")
     try:
         return ship(args)
     except EdgeNavError as error:

@@ -105,7 +105,11 @@ def test_strided_student_scans_a_quarter_of_the_tokens_with_the_same_weights() -
 def test_edge_student_swaps_norms_and_delta_activation_only() -> None:
     student, edge = create_detector("edgenavmamba_student"), create_detector("edgenavmamba_student_edge")
     assert count_params(edge) == count_params(student)
-    assert not any(isinstance(m, (torch.nn.LayerNorm, LayerNorm2d)) for m in edge.modules())
+    # BatchNorm on the feature maps; LiteSS2D's output norm stays a per-token LayerNorm.
+    assert not any(isinstance(m, LayerNorm2d) for m in edge.modules())
+    lite = [m for m in edge.modules() if isinstance(m, LiteSS2D)]
+    assert all(isinstance(m.out_norm, torch.nn.LayerNorm) for m in lite)
+    assert isinstance(edge.patch_embed[-1], torch.nn.BatchNorm2d)
     cores = [m for m in edge.modules() if isinstance(m, S6Core)]
     assert cores and all(core.delta_activation == "elu_plus_one" for core in cores)
     # The delta bias starts at the activation's inverse of a step in [dt_min, dt_max], as Mamba's.

@@ -5,28 +5,40 @@ from pathlib import Path
 
 import numpy as np
 import onnxruntime as ort
+import pytest
 import torch
 
 from edgenavmamba.cli import main
 from edgenavmamba.training.module import load_detector_checkpoint
-from edgenavmamba.weights import STUDENT_CKPT, STUDENT_ONNX, TEACHER_CKPT, TEACHER_ONNX
+from edgenavmamba.weights import (
+    STRIDED_STUDENT_CKPT,
+    STRIDED_STUDENT_INT8,
+    STRIDED_STUDENT_ONNX,
+    STUDENT_CKPT,
+    STUDENT_ONNX,
+    TEACHER_CKPT,
+    TEACHER_ONNX,
+)
 
 
 def test_the_student_and_teacher_ship_with_model_cards() -> None:
-    for path in (STUDENT_ONNX, STUDENT_CKPT, TEACHER_ONNX, TEACHER_CKPT):
+    for path in (STUDENT_ONNX, STUDENT_CKPT, TEACHER_ONNX, TEACHER_CKPT, STRIDED_STUDENT_ONNX, STRIDED_STUDENT_CKPT):
         card = json.loads(path.with_name(path.name + ".json").read_text())
         assert card["classes"] == ["red", "blue", "black"] and card["input"]["shape"] == [1, 3, 224, 224]
         assert card["val_metrics"]["val/map50"] > 0.5, f"{path.name}: trained weights"
     assert json.loads(Path(f"{STUDENT_ONNX}.json").read_text())["variant"] == "edgenavmamba_student"
+    assert json.loads(Path(f"{STRIDED_STUDENT_ONNX}.json").read_text())["variant"] == "edgenavmamba_student_strided"
     assert STUDENT_CKPT.stat().st_size < 4e6, "weights only: no optimizer state"
+    assert STRIDED_STUDENT_INT8.stat().st_size <= 0.8e6, "the int8 strided student: at most 0.8 MB"
 
 
-def test_the_shipped_onnx_student_matches_its_checkpoint() -> None:
-    module = load_detector_checkpoint(STUDENT_CKPT)
+@pytest.mark.parametrize(("ckpt", "onnx"), [(STUDENT_CKPT, STUDENT_ONNX), (STRIDED_STUDENT_CKPT, STRIDED_STUDENT_ONNX)])
+def test_the_shipped_onnx_students_match_their_checkpoints(ckpt: Path, onnx: Path) -> None:
+    module = load_detector_checkpoint(ckpt)
     image = torch.randn(1, 3, 224, 224, generator=torch.Generator().manual_seed(0))
     with torch.no_grad():
         expected = module.model(image).numpy()
-    session = ort.InferenceSession(str(STUDENT_ONNX), providers=["CPUExecutionProvider"])
+    session = ort.InferenceSession(str(onnx), providers=["CPUExecutionProvider"])
     np.testing.assert_allclose(session.run(None, {"images": image.numpy()})[0], expected, atol=1e-4)
 
 

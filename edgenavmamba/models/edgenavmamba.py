@@ -120,8 +120,6 @@ class LiteSS2D(nn.Module):
     ``shared_directions=False`` keeps four cores (the *unshared directions* ablation, as VMamba).
     ``scan_stride=2`` scans four interleaved sub-grids, one direction each (EfficientVMamba's
     ES2D): every token is scanned once instead of four times, for a quarter of the scan's work.
-    ``norm_layer="batchnorm"`` normalises the merged output with BatchNorm, channels first, where
-    LayerNorm needs the tokens channels last.
     """
 
     def __init__(
@@ -135,7 +133,6 @@ class LiteSS2D(nn.Module):
         scan_backend: ScanBackend = "fused",
         scan_chunk_size: int = 8,
         scan_stride: int = 1,
-        norm_layer: NormKind = "layernorm",
         delta_activation: DeltaActivation = "softplus",
     ) -> None:
         super().__init__()
@@ -160,8 +157,9 @@ class LiteSS2D(nn.Module):
         self.cores = nn.ModuleList(
             S6Core(d_inner, d_state, dt_rank, delta_activation=delta_activation) for _ in range(num_cores)
         )
-        map_norm(norm_layer, d_inner)  # validates the kind
-        self.out_norm = nn.LayerNorm(d_inner) if norm_layer == "layernorm" else nn.BatchNorm1d(d_inner)
+        # LayerNorm per token: the merged scan output's scale varies along the sequence, and
+        # BatchNorm here cost 0.10 mAP@0.5 in a 2-epoch run (README, "The edge student").
+        self.out_norm = nn.LayerNorm(d_inner)
         self.out_proj = nn.Linear(d_inner, dim, bias=False)
 
     def forward(self, x: Tensor) -> Tensor:
@@ -183,13 +181,10 @@ class LiteSS2D(nn.Module):
                 backend=self.scan_backend,
                 chunk_size=self.scan_chunk_size,
                 stride=self.scan_stride,
-                channels_last=isinstance(self.out_norm, nn.LayerNorm),
+                channels_last=True,
             )
-        if isinstance(self.out_norm, nn.LayerNorm):
-            y = self.out_proj(self.out_norm(y)).transpose(1, 2)
-        else:  # channels first throughout: BatchNorm1d takes (b, d, L), the projection is a product
-            y = self.out_proj.weight @ self.out_norm(y)
-        return y.reshape(batch, dim, height, width)
+        y = self.out_proj(self.out_norm(y))
+        return y.transpose(1, 2).reshape(batch, dim, height, width)
 
 
 class DepthwiseSeparable(nn.Sequential):
@@ -258,7 +253,6 @@ class LiteConvSSMBlock(nn.Module):
             scan_backend=scan_backend,
             scan_chunk_size=scan_chunk_size,
             scan_stride=scan_stride,
-            norm_layer=norm_layer,
             delta_activation=delta_activation,
         )
         self.conv = ConvBranch(half, conv_depth)
@@ -365,10 +359,11 @@ class EdgeNavMamba(nn.Module):
     LiteSS2D), 2 scans interleaved sub-grids one direction each (see :class:`LiteSS2D`). The last
     stage's map can be odd, so it always scans with stride 1.
 
-    ``norm_layer`` (LayerNorm, as VMamba, or BatchNorm) is the norm of the patch embedding, the
-    patch merging and the SSM branch; ``delta_activation`` (softplus, as Mamba, or ELU + 1) maps
-    the S6 step. BatchNorm and ELU + 1 are the edge student's choices: both cost less in
-    onnxruntime (see README, "The edge student").
+    ``norm_layer`` (LayerNorm, as VMamba, or BatchNorm) is the norm of the feature maps: after the
+    patch embedding, before patch merging and before each SSM branch (LiteSS2D's own output norm
+    stays LayerNorm); ``delta_activation`` (softplus, as Mamba, or ELU + 1) maps
+    the S6 step. BatchNorm and ELU + 1 cost less in onnxruntime, and less accuracy than they save
+    in latency after 2 epochs (README, "The edge student").
     """
 
     def __init__(
@@ -520,15 +515,15 @@ def edgenavmamba_student_unshared(pretrained: bool = False, **kwargs) -> EdgeNav
 @register_model
 def edgenavmamba_student_strided(pretrained: bool = False, **kwargs) -> EdgeNavMamba:
     """The student with strided scans in stages 1-3 (EfficientVMamba's ES2D): each token is
-    scanned once instead of four times there, for the edge latency budget."""
+    scanned once instead of four times there. The student to deploy (README, "The edge student")."""
     args = {**_STUDENT, "scan_strides": STRIDED_SCANS, **kwargs}
     return _create_edgenavmamba("edgenavmamba_student_strided", pretrained, **args)
 
 
 @register_model
 def edgenavmamba_student_edge(pretrained: bool = False, **kwargs) -> EdgeNavMamba:
-    """The edge student: the strided student with BatchNorm for LayerNorm and ELU + 1 for softplus,
-    the three choices that make it cheap in onnxruntime (see README, "The edge student")."""
+    """Ablation: the strided student with BatchNorm for the feature-map LayerNorms and ELU + 1 for
+    softplus, the cheapest graph in onnxruntime; less accurate after 2 epochs (README, "The edge student")."""
     args = {**_STUDENT, **_EDGE, **kwargs}
     return _create_edgenavmamba("edgenavmamba_student_edge", pretrained, **args)
 

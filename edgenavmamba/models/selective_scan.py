@@ -130,23 +130,25 @@ def _scan_loop(u: Tensor, delta: Tensor, A: Tensor, B: Tensor, C: Tensor) -> Ten
     return torch.stack(ys, dim=-1)
 
 
-def _chunked_core(decay: Tensor, drive: Tensor, C: Tensor) -> Tensor:
+def _chunked_core(decay: Tensor, drive: Tensor, C: Tensor | None) -> Tensor:
     """The chunked scan in chunk-major layout (step k of every chunk is one contiguous slab).
 
     Args:
         decay: ``exp(delta * A)``, ``(chunk, groups, num_chunks, batch, dim, state)``.
         drive: ``delta * B * u``, same shape.
-        C: ``(chunk, groups, num_chunks, batch, state)``.
+        C: ``(chunk, groups, num_chunks, batch, state)``, or None for the states themselves.
 
     Returns:
-        ``y`` without the D term, ``(chunk, groups, num_chunks, batch, dim)``.
+        ``y`` without the D term, ``(chunk, groups, num_chunks, batch, dim)``; with ``C=None``, the
+        states ``h``, shaped like ``drive``.
 
     When gradients are needed (training) a hand-written backward runs instead of autograd's: it is
     one more scan, backwards in time, where autograd would replay every unrolled step.
     """
     if torch.is_grad_enabled() and not torch.compiler.is_compiling() and not torch.compiler.is_exporting():
         return _ChunkedScan.apply(decay, drive, C)
-    return _read_out(_chunked_states(decay, drive), C)
+    states = _chunked_states(decay, drive)
+    return states if C is None else _read_out(states, C)
 
 
 def _read_out(states: Tensor, C: Tensor) -> Tensor:
@@ -203,24 +205,28 @@ def _reverse_time(x: Tensor) -> Tensor:
 
 class _ChunkedScan(torch.autograd.Function):
     """The chunked scan with its adjoint: ``g_t = dL/dh_t = C_t dy_t + decay_{t+1} g_{t+1}``, then
-    ``dL/ddrive_t = g_t``, ``dL/ddecay_t = g_t h_{t-1}`` and ``dL/dC_t = sum_d dy_t h_t``."""
+    ``dL/ddrive_t = g_t``, ``dL/ddecay_t = g_t h_{t-1}`` and ``dL/dC_t = sum_d dy_t h_t``. With
+    ``C=None`` the output is the states, and ``dL/dh_t`` through the output is the incoming gradient."""
 
     @staticmethod
-    def forward(ctx, decay: Tensor, drive: Tensor, C: Tensor) -> Tensor:
+    def forward(ctx, decay: Tensor, drive: Tensor, C: Tensor | None) -> Tensor:
         states = _chunked_states(decay, drive, inplace=True)
         ctx.save_for_backward(decay, C, states)
-        return _read_out(states, C)
+        return states if C is None else _read_out(states, C)
 
     @staticmethod
-    def backward(ctx, grad_y: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    def backward(ctx, grad_out: Tensor) -> tuple[Tensor, Tensor, Tensor | None]:
         decay, C, states = ctx.saved_tensors
-        grad_y = grad_y.unsqueeze(-1)  # (..., dim, 1)
-        direct = grad_y * C.unsqueeze(-2)  # dL/dh_t through y_t alone
+        if C is None:
+            direct, grad_C = grad_out, None
+        else:
+            grad_y = grad_out.unsqueeze(-1)  # (..., dim, 1)
+            direct = grad_y * C.unsqueeze(-2)  # dL/dh_t through y_t alone
+            grad_C = (grad_y * states).sum(-2)
         # Backwards in time the recurrence is a forward scan whose decay at t is decay_{t+1}.
         next_decay = _previous_position(_reverse_time(decay))
         grad_states = _reverse_time(_chunked_states(next_decay, _reverse_time(direct), inplace=True))
         grad_decay = grad_states * _previous_position(states)
-        grad_C = (grad_y * states).sum(-2)
         return grad_decay, grad_states, grad_C
 
 
@@ -365,21 +371,15 @@ def selective_scan_2d(
     expand_index = torch.from_numpy(expand_np.reshape(-1).astype(np.int32)).to(u.device)
     merge_index = torch.from_numpy(merge_np.reshape(-1).astype(np.int32)).to(u.device)
 
-    # With one core, a token's decay and drive do not depend on the scan direction: compute them
-    # once per token (token-major, so every gather moves whole rows), then reorder.
-    u = u.permute(2, 0, 1)  # (L, b, d)
-    if per_direction:
-        delta = delta.permute(1, 3, 0, 2)  # (4, L, b, d)
-        B, C = B.permute(1, 3, 0, 2), C.permute(1, 3, 0, 2)  # (4, L, b, N)
-        A_ = A.unsqueeze(1).unsqueeze(1)  # (4, 1, 1, d, N)
-    else:
-        delta = delta.permute(2, 0, 1)  # (L, b, d)
-        B, C = B.permute(2, 0, 1), C.permute(2, 0, 1)  # (L, b, N)
-        A_ = A[0]
-    du = delta * u
-    decay = torch.exp(delta.unsqueeze(-1) * A_)
-    drive = du.unsqueeze(-1) * B.unsqueeze(-2)
-
+    # Decays and drives are computed channels first, where onnxruntime broadcasts A (per channel)
+    # and B (per token) over long rows, then moved token-major so that every gather moves whole
+    # rows. With one core they do not depend on the direction: computed once per token, reordered.
+    if per_direction:  # (b, 4, x, L) -> (b, 4, d, N, L) -> (4, L, b, d, N)
+        decay = torch.exp(delta.unsqueeze(3) * A.unsqueeze(0).unsqueeze(-1)).permute(1, 4, 0, 2, 3)
+        drive = ((delta * u.unsqueeze(1)).unsqueeze(3) * B.unsqueeze(2)).permute(1, 4, 0, 2, 3)
+    else:  # (b, x, L) -> (b, d, N, L) -> (L, b, d, N)
+        decay = torch.exp(delta.unsqueeze(2) * A[0].unsqueeze(-1)).permute(3, 0, 1, 2)
+        drive = ((delta * u).unsqueeze(2) * B.unsqueeze(1)).permute(3, 0, 1, 2)
     token_axis = 1 if per_direction else 0
 
     def gather(t: Tensor) -> Tensor:  # token-major -> (chunk, 4, num_chunks, b, ...)
@@ -387,10 +387,17 @@ def selective_scan_2d(
             t = F.pad(t, (0, 0) * (t.ndim - 1 - token_axis) + (0, 1))
         return t.flatten(0, token_axis).index_select(0, expand_index).unflatten(0, layout)
 
-    y = _chunked_core(gather(decay), gather(drive), gather(C)).flatten(0, 2).index_select(0, merge_index)
-    y = y.unflatten(0, (-1, length)).sum(0) if scans_per_token(stride) > 1 else y
-    y = y + skip_scale.T.unsqueeze(1) * u  # (L, b, d)
-    return y.permute(1, 0, 2) if channels_last else y.permute(1, 2, 0)
+    def merge(t: Tensor) -> Tensor:  # (chunk, 4, num_chunks, b, ...) -> token order, (L, b, ...)
+        t = t.flatten(0, 2).index_select(0, merge_index)
+        return t.unflatten(0, (-1, length)).sum(0) if scans_per_token(stride) > 1 else t
+
+    if per_direction:  # each direction reads out with its own C, before the merge
+        y = merge(_chunked_core(gather(decay), gather(drive), gather(C.permute(1, 3, 0, 2)))).permute(1, 2, 0)
+    else:  # one C per token: read out once, after the merge, channels first
+        states = merge(_chunked_core(gather(decay), gather(drive), None)).permute(1, 2, 3, 0)  # (b, d, N, L)
+        y = states.squeeze(2) * C if states.shape[2] == 1 else (states * C.unsqueeze(1)).sum(2)
+    y = y + skip_scale * u  # (b, d, L)
+    return y.transpose(1, 2) if channels_last else y
 
 
 def _skip_scale(D: Tensor, order: np.ndarray, stride: int) -> Tensor:

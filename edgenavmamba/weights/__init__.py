@@ -10,6 +10,10 @@ STUDENT_ONNX = WEIGHTS_DIR / "edgenavmamba_student.onnx"
 STUDENT_CKPT = WEIGHTS_DIR / "edgenavmamba_student.ckpt"
 TEACHER_ONNX = WEIGHTS_DIR / "edgenavmamba_teacher.onnx"
 TEACHER_CKPT = WEIGHTS_DIR / "edgenavmamba_teacher.ckpt"
+#: The strided student: the paper's student with strided scans, the one to deploy.
+STRIDED_STUDENT_ONNX = WEIGHTS_DIR / "edgenavmamba_student_strided.onnx"
+STRIDED_STUDENT_CKPT = WEIGHTS_DIR / "edgenavmamba_student_strided.ckpt"
+STRIDED_STUDENT_INT8 = WEIGHTS_DIR / "edgenavmamba_student_strided_int8.onnx"
 
 
 def policy_zip(scenario: str) -> Path:

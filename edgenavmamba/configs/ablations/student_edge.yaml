@@ -1,6 +1,6 @@
-# Ablation overlay: the edge student (edgenavmamba_student_edge): the strided student with BatchNorm
-# for LayerNorm and ELU + 1 for softplus, trained from ground truth only like the shipped student
-# (student_no_kd). Each choice costs less in onnxruntime; see README, "The edge student".
+# Ablation overlay: edgenavmamba_student_edge, the strided student with BatchNorm
+# for the feature-map LayerNorms and ELU + 1 for softplus, trained from ground truth only like the shipped student
+# (student_no_kd): the cheapest graph in onnxruntime; see README, "The edge student".
 #   edgenav fit --config configs/student.yaml --config configs/ablations/student_edge.yaml
 trainer:
   logger:
