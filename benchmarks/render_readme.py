@@ -332,6 +332,7 @@ TABLES: dict[str, Callable[[], str | None]] = {
     "int8_strided": _int8_table("int8_strided_accuracy", "strided student ONNX"),
     "edge": _bench_table("edge_bench"),
     "edge_variants": _bench_table("edge_variants_bench"),  # the paper's student against the strided ones
+    "exact_rewrites": _bench_table("exact_rewrites_bench"),  # the same weights before and after the rewrites
     "scan_layout": _bench_table("scan_layout_bench"),  # the gather against the index-free scan layout
     "int8_variants": _bench_table("int8_variants_bench"),  # ways to build the int8 student
     "int8_storage": _bench_table("int8_storage_bench"),  # how the int8 file stores its constants

@@ -196,7 +196,7 @@ class EdgePipeline:
 # --------------------------------------------------------------------------------------------
 # edgenav run
 # --------------------------------------------------------------------------------------------
-#: The strided student: the student's accuracy at about 60% of its latency (README, "The edge student").
+#: The strided student: the student's accuracy at under two-thirds of its latency (README, "The edge student").
 DEFAULT_DETECTOR = STRIDED_STUDENT_ONNX
 DEFAULT_POLICY = policy_onnx("three_boxes")
 
