@@ -347,7 +347,7 @@ def plot_accuracy_latency(rows: list[dict], out: Path) -> Path:
     xs = np.array([r["latency_ms_p50"] for r in rows])
     ys = np.array([r["map50_95"] for r in rows])
     # Latencies span two orders of magnitude: a log axis, with fixed limits so that labels can be
-    # placed in axes fractions, each to the right of its point and moved down past earlier ones.
+    # placed in axes fractions, each to the right of its point, at the nearest free height.
     x_limits = (xs.min() / 1.5, xs.max() * 2.2)
     y_pad = 0.12 * ((ys.max() - ys.min()) or 1.0)
     y_limits = (ys.min() - y_pad, ys.max() + y_pad)
@@ -362,9 +362,16 @@ def plot_accuracy_latency(rows: list[dict], out: Path) -> Path:
         row, x, y = rows[index], xs[index], ys[index]
         axes.scatter(x, y, s=row["params"] / 5e3, alpha=0.6)
         fx = np.log(x / x_limits[0]) / np.log(x_limits[1] / x_limits[0])
-        fy = label_y = (y - y_limits[0]) / (y_limits[1] - y_limits[0])
-        while any(abs(fx - px) < 0.3 and abs(label_y - py) < 0.045 for px, py in placed):
-            label_y -= 0.045
+        fy = (y - y_limits[0]) / (y_limits[1] - y_limits[0])
+        heights = [fy + k * 0.045 for step in range(len(rows) + 1) for k in ((step, -step) if step else (0,))]
+        label_y = next(
+            (
+                h
+                for h in heights
+                if 0.03 <= h <= 0.97 and not any(abs(fx - px) < 0.3 and abs(h - py) < 0.045 for px, py in placed)
+            ),
+            fy,
+        )
         placed.append((fx, label_y))
         axes.annotate(
             row["name"],

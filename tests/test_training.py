@@ -8,6 +8,7 @@ import onnxruntime as ort
 import pytest
 import torch
 import torch.nn.functional as F
+import yaml
 
 from edgenavmamba.cli import main
 from edgenavmamba.data.datamodule import YoloDataModule
@@ -181,9 +182,11 @@ OVERLAYS = sorted(p.name for p in (Path(__file__).parent.parent / "configs/ablat
 def test_fast_dev_run_of_every_config(configs, shapes: Path, teacher_ckpt: Path, tmp_path: Path, monkeypatch) -> None:
     monkeypatch.chdir(tmp_path)  # bare config names resolve to the shipped files from anywhere
     args = ["fit"] + [a for c in configs for a in ("--config", Path(c).name if len(configs) == 1 else c)]
-    ablation = configs[-1].endswith(("nossm.yaml", "unshared.yaml"))
+    ablation = configs[-1].endswith(("nossm.yaml", "unshared.yaml", "strided.yaml", "edge.yaml"))
     args += [*tiny_args(shapes, keep_variant=ablation), "--trainer.fast_dev_run", "true"]
-    if not configs[-1].endswith(("teacher.yaml", "no_kd.yaml")):
+    # Configs that train from ground truth alone (a DetectorModule) take no teacher.
+    module = yaml.safe_load((Path(__file__).parent.parent / configs[-1]).read_text())["model"].get("class_path", "")
+    if not configs[-1].endswith("teacher.yaml") and not module.endswith("DetectorModule"):
         args += ["--model.init_args.teacher_checkpoint", str(teacher_ckpt)]
     assert main(args) == 0
 
