@@ -33,3 +33,5 @@ runs:
     configs: [student.yaml, ablations/student_strided.yaml]
   - name: student_edge
     configs: [student.yaml, ablations/student_edge.yaml]
+  - name: student_strided_elu
+    configs: [student.yaml, ablations/student_strided_elu.yaml]

@@ -1,0 +1,25 @@
+# Ablation overlay: the strided student with ELU + 1 for softplus and nothing else changed (its
+# LayerNorms kept), trained from ground truth only like the shipped student: which of
+# student_edge's two changes costs the accuracy.
+#   edgenav fit --config configs/student.yaml --config configs/ablations/student_strided_elu.yaml
+trainer:
+  logger:
+    - class_path: lightning.pytorch.loggers.CSVLogger
+      init_args: {save_dir: runs, name: student_strided_elu}
+    - class_path: lightning.pytorch.loggers.TensorBoardLogger
+      init_args: {save_dir: runs, name: student_strided_elu}
+  callbacks:
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args: {dirpath: runs/student_strided_elu/checkpoints, filename: best, monitor: val/map50_95, mode: max, save_last: true}
+    - class_path: lightning.pytorch.callbacks.LearningRateMonitor
+    - class_path: lightning.pytorch.callbacks.Timer  # fitting time, kept across resumes
+      init_args: {interval: epoch}
+    - class_path: edgenavmamba.training.callbacks.ExportCallback
+      init_args: {dirpath: runs/student_strided_elu/export}
+model:
+  class_path: edgenavmamba.training.DetectorModule
+  init_args:
+    model: edgenavmamba_student_strided
+    model_kwargs: {delta_activation: elu_plus_one}
+    class_names: [red, blue, black]
+    lr: 1.0e-4
