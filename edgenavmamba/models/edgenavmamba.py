@@ -362,8 +362,8 @@ class EdgeNavMamba(nn.Module):
     ``norm_layer`` (LayerNorm, as VMamba, or BatchNorm) is the norm of the feature maps: after the
     patch embedding, before patch merging and before each SSM branch (LiteSS2D's own output norm
     stays LayerNorm); ``delta_activation`` (softplus, as Mamba, or ELU + 1) maps
-    the S6 step. BatchNorm and ELU + 1 cost less in onnxruntime, and less accuracy than they save
-    in latency after 2 epochs (README, "The edge student").
+    the S6 step. Both cost less in onnxruntime; after 2 epochs ELU + 1 kept the strided student's
+    accuracy and BatchNorm did not (README, "Ablations").
     """
 
     def __init__(
@@ -523,7 +523,7 @@ def edgenavmamba_student_strided(pretrained: bool = False, **kwargs) -> EdgeNavM
 @register_model
 def edgenavmamba_student_edge(pretrained: bool = False, **kwargs) -> EdgeNavMamba:
     """Ablation: the strided student with BatchNorm for the feature-map LayerNorms and ELU + 1 for
-    softplus, the cheapest graph in onnxruntime; less accurate after 2 epochs (README, "The edge student")."""
+    softplus, the cheapest graph in onnxruntime; less accurate after 2 epochs, from BatchNorm (README, "Ablations")."""
     args = {**_STUDENT, **_EDGE, **kwargs}
     return _create_edgenavmamba("edgenavmamba_student_edge", pretrained, **args)
 

@@ -250,8 +250,10 @@ def _carry_across_chunks(end: Tensor, decay: Tensor) -> Tensor:
 # --------------------------------------------------------------------------------------------
 # Four-direction 2-D scan (LiteSS2D)
 # --------------------------------------------------------------------------------------------
+@functools.lru_cache(maxsize=64)
 def direction_order(height: int, width: int, stride: int = 1) -> np.ndarray:
-    """Token ids in scan order for each direction, ``(4, height * width // stride**2)``.
+    """Token ids in scan order for each direction, ``(4, height * width // stride**2)``; cached
+    per map size (every forward asks), so the array is read-only.
 
     0: row-major, 1: row-major reversed, 2: column-major, 3: column-major reversed.
 
@@ -263,17 +265,17 @@ def direction_order(height: int, width: int, stride: int = 1) -> np.ndarray:
     if stride == 1:
         ids = np.arange(height * width)
         columns = ids.reshape(height, width).T.reshape(-1)
-        return np.stack([ids, ids[::-1], columns, columns[::-1]])
-    if stride != 2:
+        order = np.stack([ids, ids[::-1], columns, columns[::-1]])
+    elif stride == 2:
+        if height % 2 or width % 2:
+            raise ValueError(f"a strided scan needs an even map, got {height} x {width}")
+        grid = np.arange(height * width).reshape(height, width)
+        sub_orders = direction_order(height // 2, width // 2)
+        order = np.stack([grid[g // 2 :: 2, g % 2 :: 2].reshape(-1)[sub] for g, sub in enumerate(sub_orders)])
+    else:
         raise ValueError(f"scan stride must be 1 or 2, got {stride}")
-    if height % 2 or width % 2:
-        raise ValueError(f"a strided scan needs an even map, got {height} x {width}")
-    grid = np.arange(height * width).reshape(height, width)
-    orders = []
-    for g, sub_order in enumerate(direction_order(height // 2, width // 2)):
-        sub_grid = grid[g // 2 :: 2, g % 2 :: 2].reshape(-1)
-        orders.append(sub_grid[sub_order])
-    return np.stack(orders)
+    order.setflags(write=False)
+    return order
 
 
 def scans_per_token(stride: int) -> int:
