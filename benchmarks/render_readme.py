@@ -330,6 +330,7 @@ def _int8_table(name: str, label: str) -> Callable[[], str | None]:
 TABLES: dict[str, Callable[[], str | None]] = {
     "int8": _int8_table("int8_accuracy", "student ONNX"),
     "int8_strided": _int8_table("int8_strided_accuracy", "strided student ONNX"),
+    "int8_strided_elu": _int8_table("int8_strided_elu_accuracy", "strided ELU + 1 student ONNX"),
     "edge": _bench_table("edge_bench"),
     "edge_variants": _bench_table("edge_variants_bench"),  # the paper's student against the strided ones
     "exact_rewrites": _bench_table("exact_rewrites_bench"),  # the same weights before and after the rewrites
@@ -339,6 +340,9 @@ TABLES: dict[str, Callable[[], str | None]] = {
     "nav_throughput": nav_throughput_table,
     "shipped": _shipped_table("shipped_weights", "student", "edgenavmamba_student"),
     "shipped_strided": _shipped_table("shipped_strided_weights", "strided_student", "edgenavmamba_student_strided"),
+    "shipped_strided_elu": _shipped_table(
+        "shipped_strided_elu_weights", "strided_elu_student", "edgenavmamba_student_strided_elu"
+    ),
     "detection": detection_table,
     "ablations": ablations_table,
     "navigation": navigation_table,

@@ -11,6 +11,9 @@ import torch
 from edgenavmamba.cli import main
 from edgenavmamba.training.module import load_detector_checkpoint
 from edgenavmamba.weights import (
+    STRIDED_ELU_STUDENT_CKPT,
+    STRIDED_ELU_STUDENT_INT8,
+    STRIDED_ELU_STUDENT_ONNX,
     STRIDED_STUDENT_CKPT,
     STRIDED_STUDENT_INT8,
     STRIDED_STUDENT_ONNX,
@@ -22,17 +25,30 @@ from edgenavmamba.weights import (
 
 
 def test_the_student_and_teacher_ship_with_model_cards() -> None:
-    for path in (STUDENT_ONNX, STUDENT_CKPT, TEACHER_ONNX, TEACHER_CKPT, STRIDED_STUDENT_ONNX, STRIDED_STUDENT_CKPT):
+    shipped = (STUDENT_ONNX, STUDENT_CKPT, TEACHER_ONNX, TEACHER_CKPT, STRIDED_STUDENT_ONNX, STRIDED_STUDENT_CKPT,
+               STRIDED_ELU_STUDENT_ONNX, STRIDED_ELU_STUDENT_CKPT)  # fmt: skip
+    for path in shipped:
         card = json.loads(path.with_name(path.name + ".json").read_text())
         assert card["classes"] == ["red", "blue", "black"] and card["input"]["shape"] == [1, 3, 224, 224]
         assert card["val_metrics"]["val/map50"] > 0.5, f"{path.name}: trained weights"
     assert json.loads(Path(f"{STUDENT_ONNX}.json").read_text())["variant"] == "edgenavmamba_student"
     assert json.loads(Path(f"{STRIDED_STUDENT_ONNX}.json").read_text())["variant"] == "edgenavmamba_student_strided"
     assert STUDENT_CKPT.stat().st_size < 4e6, "weights only: no optimizer state"
-    assert STRIDED_STUDENT_INT8.stat().st_size <= 0.8e6, "the int8 strided student: at most 0.8 MB"
+    strided_elu = json.loads(Path(f"{STRIDED_ELU_STUDENT_ONNX}.json").read_text())
+    assert strided_elu["variant"] == "edgenavmamba_student_strided"
+    assert strided_elu["model_kwargs"] == {"delta_activation": "elu_plus_one"}
+    for int8 in (STRIDED_STUDENT_INT8, STRIDED_ELU_STUDENT_INT8):
+        assert int8.stat().st_size <= 0.8e6, f"{int8.name}: at most 0.8 MB"
 
 
-@pytest.mark.parametrize(("ckpt", "onnx"), [(STUDENT_CKPT, STUDENT_ONNX), (STRIDED_STUDENT_CKPT, STRIDED_STUDENT_ONNX)])
+@pytest.mark.parametrize(
+    ("ckpt", "onnx"),
+    [
+        (STUDENT_CKPT, STUDENT_ONNX),
+        (STRIDED_STUDENT_CKPT, STRIDED_STUDENT_ONNX),
+        (STRIDED_ELU_STUDENT_CKPT, STRIDED_ELU_STUDENT_ONNX),
+    ],
+)
 def test_the_shipped_onnx_students_match_their_checkpoints(ckpt: Path, onnx: Path) -> None:
     module = load_detector_checkpoint(ckpt)
     image = torch.randn(1, 3, 224, 224, generator=torch.Generator().manual_seed(0))

@@ -35,7 +35,12 @@ from edgenavmamba.errors import EdgeNavError
 from edgenavmamba.weights import WEIGHTS_DIR
 
 DEFAULT_OUT = Path("benchmarks/results/edge_bench.json")
-SHIPPED = ("edgenavmamba_teacher", "edgenavmamba_student", "edgenavmamba_student_strided")
+SHIPPED = (
+    "edgenavmamba_teacher",
+    "edgenavmamba_student",
+    "edgenavmamba_student_strided",
+    "edgenavmamba_student_strided_elu",
+)
 BYTES_PER_MB = 2**20
 _PROFILES: dict[tuple, Any] = {}
 RATIO_KEYS = ("latency_ms_p50", "cpu_ms_per_inference", "params", "file_mb", "macs_no_scan", "macs_with_scan",
@@ -245,8 +250,9 @@ def run_bench(
     """Time the models; the result (``rows`` and run settings) as :func:`edgenavmamba.measure.write_results` takes it.
 
     ``models``: ONNX files, or checkpoints to export at ``image_size`` (needs torch); default: the
-    shipped teacher, student and strided student. ``variants``: registered names exported with random weights at
-    ``image_size`` (needs torch). ``threads``: default 1 and all cores.
+    shipped teacher, student, strided student and strided ELU + 1 student. ``variants``: registered
+    names exported with random weights at ``image_size`` (needs torch). ``threads``: default 1 and
+    all cores.
     """
     if power is not None and power not in POWER_KINDS:
         raise EdgeNavError(f"unknown --power {power!r}; use one of {', '.join(POWER_KINDS)}")

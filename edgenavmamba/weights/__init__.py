@@ -10,10 +10,14 @@ STUDENT_ONNX = WEIGHTS_DIR / "edgenavmamba_student.onnx"
 STUDENT_CKPT = WEIGHTS_DIR / "edgenavmamba_student.ckpt"
 TEACHER_ONNX = WEIGHTS_DIR / "edgenavmamba_teacher.onnx"
 TEACHER_CKPT = WEIGHTS_DIR / "edgenavmamba_teacher.ckpt"
-#: The strided student: the paper's student with strided scans, the one to deploy.
+#: The strided student: the paper's student with strided scans.
 STRIDED_STUDENT_ONNX = WEIGHTS_DIR / "edgenavmamba_student_strided.onnx"
 STRIDED_STUDENT_CKPT = WEIGHTS_DIR / "edgenavmamba_student_strided.ckpt"
 STRIDED_STUDENT_INT8 = WEIGHTS_DIR / "edgenavmamba_student_strided_int8.onnx"
+#: The strided student with ELU + 1 for softplus: its accuracy, 9% faster; the one to deploy.
+STRIDED_ELU_STUDENT_ONNX = WEIGHTS_DIR / "edgenavmamba_student_strided_elu.onnx"
+STRIDED_ELU_STUDENT_CKPT = WEIGHTS_DIR / "edgenavmamba_student_strided_elu.ckpt"
+STRIDED_ELU_STUDENT_INT8 = WEIGHTS_DIR / "edgenavmamba_student_strided_elu_int8.onnx"
 
 
 def policy_zip(scenario: str) -> Path:
