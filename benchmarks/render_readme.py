@@ -331,6 +331,7 @@ TABLES: dict[str, Callable[[], str | None]] = {
     "int8": _int8_table("int8_accuracy", "student ONNX"),
     "int8_strided": _int8_table("int8_strided_accuracy", "strided student ONNX"),
     "int8_strided_elu": _int8_table("int8_strided_elu_accuracy", "strided ELU + 1 student ONNX"),
+    "int8_hybrid": _int8_table("int8_hybrid_accuracy", "hybrid student ONNX"),
     "edge": _bench_table("edge_bench"),
     "edge_variants": _bench_table("edge_variants_bench"),  # the paper's student against the strided ones
     "exact_rewrites": _bench_table("exact_rewrites_bench"),  # the same weights before and after the rewrites
@@ -343,6 +344,7 @@ TABLES: dict[str, Callable[[], str | None]] = {
     "shipped_strided_elu": _shipped_table(
         "shipped_strided_elu_weights", "strided_elu_student", "edgenavmamba_student_strided_elu"
     ),
+    "shipped_hybrid": _shipped_table("shipped_hybrid_weights", "hybrid_student", "edgenavmamba_student_hybrid"),
     "detection": detection_table,
     "ablations": ablations_table,
     "navigation": navigation_table,

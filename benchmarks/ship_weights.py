@@ -8,6 +8,9 @@
     python benchmarks/ship_weights.py --data data/shapes \\
         --strided-elu-student runs/student_strided_elu/checkpoints/best.ckpt \\
         --out benchmarks/results/shipped_strided_elu_weights.json
+    python benchmarks/ship_weights.py --data data/shapes \\
+        --hybrid-student runs/student_hybrid/checkpoints/best.ckpt \\
+        --out benchmarks/results/shipped_hybrid_weights.json
 
 Exports each detector given to ONNX and to a weights-only checkpoint, each with its model card,
 evaluates every student's ONNX file and its checkpoint on the val split, and moves the files into
@@ -36,7 +39,8 @@ TOLERANCE = 0.005
 #: The shipped name of each detector this script takes, and whether its ONNX file is checked.
 SHIPPED_AS = {"student": ("edgenavmamba_student", True), "teacher": ("edgenavmamba_teacher", False),
               "strided_student": ("edgenavmamba_student_strided", True),
-              "strided_elu_student": ("edgenavmamba_student_strided_elu", True)}  # fmt: skip
+              "strided_elu_student": ("edgenavmamba_student_strided_elu", True),
+              "hybrid_student": ("edgenavmamba_student_hybrid", True)}  # fmt: skip
 
 
 def run_config(checkpoint: Path) -> str | None:
@@ -108,11 +112,14 @@ def main() -> int:
     parser.add_argument(
         "--strided-elu-student", type=Path, help="checkpoint to ship as edgenavmamba_student_strided_elu (ELU + 1)"
     )
+    parser.add_argument(
+        "--hybrid-student", type=Path, help="checkpoint to ship as edgenavmamba_student_hybrid (conv-only stage 1)"
+    )
     parser.add_argument("--image-size", type=int, default=224)
     parser.add_argument("--out", type=Path, default=RESULTS / "shipped_weights.json")
     args = parser.parse_args()
     if not any(getattr(args, key) for key in SHIPPED_AS):
-        parser.error("give at least one of --student, --teacher, --strided-student, --strided-elu-student")
+        parser.error("give at least one of " + ", ".join(f"--{key.replace('_', '-')}" for key in SHIPPED_AS))
     try:
         return ship(args)
     except EdgeNavError as error:

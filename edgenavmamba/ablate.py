@@ -334,54 +334,31 @@ def time_side_by_side(study: StudyConfig, rows: list[dict]) -> None:
 
 
 def plot_accuracy_latency(rows: list[dict], out: Path) -> Path:
-    """mAP@0.5:0.95 against one-thread ONNX latency, marker area by params."""
+    """mAP@0.5:0.95 against one-thread ONNX latency, marker area by params. Each marker carries its
+    row number and the legend names the runs: with a dozen runs, labels beside the points collide."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
     from edgenavmamba.measure import atomic_output
 
-    figure, axes = plt.subplots(figsize=(7, 4.5), dpi=120)
-    xs = np.array([r["latency_ms_p50"] for r in rows])
-    ys = np.array([r["map50_95"] for r in rows])
-    # Latencies span two orders of magnitude: a log axis, with fixed limits so that labels can be
-    # placed in axes fractions, each to the right of its point, at the nearest free height.
-    x_limits = (xs.min() / 1.5, xs.max() * 2.2)
-    y_pad = 0.12 * ((ys.max() - ys.min()) or 1.0)
-    y_limits = (ys.min() - y_pad, ys.max() + y_pad)
-    axes.set_xscale("log")
-    ticks = [t for t in (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000, 2000) if x_limits[0] <= t <= x_limits[1]]
+    figure, axes = plt.subplots(figsize=(9, 4.8), dpi=120)
+    colors = plt.get_cmap("tab20").colors
+    for number, row in enumerate(rows, start=1):
+        x, y = row["latency_ms_p50"], row["map50_95"]
+        color = colors[(number - 1) % len(colors)]
+        axes.scatter(x, y, s=row["params"] / 5e3, alpha=0.6, color=color, label=f"{number}. {row['name']}")
+        axes.annotate(str(number), (x, y), ha="center", va="center", fontsize=7)
+    axes.set_xscale("log")  # latencies span two orders of magnitude
+    ticks = [1, 2, 5, 10, 20, 50, 100, 200, 500, 1000, 2000]
+    low, high = axes.get_xlim()
+    ticks = [t for t in ticks if low <= t <= high]
     axes.set_xticks(ticks, [str(t) for t in ticks])
     axes.minorticks_off()
-    axes.set_xlim(*x_limits)
-    axes.set_ylim(*y_limits)
-    placed: list[tuple[float, float]] = []
-    for index in np.argsort(-ys):
-        row, x, y = rows[index], xs[index], ys[index]
-        axes.scatter(x, y, s=row["params"] / 5e3, alpha=0.6)
-        fx = np.log(x / x_limits[0]) / np.log(x_limits[1] / x_limits[0])
-        fy = (y - y_limits[0]) / (y_limits[1] - y_limits[0])
-        heights = [fy + k * 0.045 for step in range(len(rows) + 1) for k in ((step, -step) if step else (0,))]
-        label_y = next(
-            (
-                h
-                for h in heights
-                if 0.03 <= h <= 0.97 and not any(abs(fx - px) < 0.3 and abs(h - py) < 0.045 for px, py in placed)
-            ),
-            fy,
-        )
-        placed.append((fx, label_y))
-        axes.annotate(
-            row["name"],
-            (x, y),
-            xytext=(fx + 0.025, label_y),
-            textcoords="axes fraction",
-            fontsize=8,
-            va="center",
-            arrowprops={"arrowstyle": "-", "lw": 0.5, "alpha": 0.5} if label_y != fy else None,
-        )
+    legend = axes.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=7, frameon=False)
+    for handle in legend.legend_handles:
+        handle.set_sizes([30])
     axes.set_xlabel("onnxruntime latency, 1 thread, p50 (ms)")
     axes.set_ylabel("val mAP@0.5:0.95")
     axes.set_title("Ablations: accuracy against latency (marker area ~ params)")

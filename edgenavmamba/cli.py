@@ -320,7 +320,7 @@ def _run_export_int8(args: argparse.Namespace, weights: Path) -> int:
 # run, bench (the edge runtime: no torch)
 # --------------------------------------------------------------------------------------------
 def _add_run_args(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--detector", default=None, help="detector .onnx (default: the shipped strided ELU+1 student)")
+    parser.add_argument("--detector", default=None, help="detector .onnx (default: the shipped hybrid student)")
     parser.add_argument("--policy", default=None, help="policy .onnx (default: the shipped ppo_three_boxes.onnx)")
     parser.add_argument("--source", required=True, help="an image, a folder of images, a video, or a camera index")
     parser.add_argument("--goal", default="red", help="goal class, by name or index (default red)")
@@ -352,8 +352,7 @@ def _add_bench_args(parser: argparse.ArgumentParser) -> None:
         nargs="+",
         default=None,
         metavar="ONNX",
-        help="detector .onnx files, or .ckpt (exported here; needs torch); "
-        "default: the shipped teacher, student, strided and strided ELU + 1 students",
+        help="detector .onnx files, or .ckpt (exported here; needs torch); default: the shipped teacher and students",
     )
     parser.add_argument(
         "--variants",

@@ -91,6 +91,18 @@ def test_nossm_has_no_ssm_parameters() -> None:
     assert not any("ssm" in n or "A_log" in n or "cores" in n for n, _ in model.named_parameters())
 
 
+def test_use_ssm_per_stage_makes_conv_only_stages() -> None:
+    model = create_detector("edgenavmamba_tiny", use_ssm=[False, True, True, True])
+    ssm_per_stage = [sum(isinstance(m, LiteSS2D) for m in stage.modules()) for stage in model.stages]
+    assert ssm_per_stage == [0, 1, 1, 1]  # tiny: one block per stage
+    assert model(torch.randn(1, 3, 64, 64)).shape[-1] == 4 + 1 + 3
+    student = create_detector("edgenavmamba_student", use_ssm=[[False, True], True, True, True])
+    assert [block.ssm is None for block in student.stages[0].blocks] == [True, False]
+    for bad in ([True, False], [1, 0, 1, 1], [[False, True], True, True, True]):  # tiny stages have one block
+        with pytest.raises(ValueError, match="use_ssm"):
+            create_detector("edgenavmamba_tiny", use_ssm=bad)
+
+
 def test_strided_student_scans_a_quarter_of_the_tokens_with_the_same_weights() -> None:
     student, strided = create_detector("edgenavmamba_student"), create_detector("edgenavmamba_student_strided")
     assert count_params(strided) == count_params(student)

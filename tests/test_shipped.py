@@ -11,6 +11,9 @@ import torch
 from edgenavmamba.cli import main
 from edgenavmamba.training.module import load_detector_checkpoint
 from edgenavmamba.weights import (
+    HYBRID_STUDENT_CKPT,
+    HYBRID_STUDENT_INT8,
+    HYBRID_STUDENT_ONNX,
     STRIDED_ELU_STUDENT_CKPT,
     STRIDED_ELU_STUDENT_INT8,
     STRIDED_ELU_STUDENT_ONNX,
@@ -26,7 +29,8 @@ from edgenavmamba.weights import (
 
 def test_the_student_and_teacher_ship_with_model_cards() -> None:
     shipped = (STUDENT_ONNX, STUDENT_CKPT, TEACHER_ONNX, TEACHER_CKPT, STRIDED_STUDENT_ONNX, STRIDED_STUDENT_CKPT,
-               STRIDED_ELU_STUDENT_ONNX, STRIDED_ELU_STUDENT_CKPT)  # fmt: skip
+               STRIDED_ELU_STUDENT_ONNX, STRIDED_ELU_STUDENT_CKPT,
+               HYBRID_STUDENT_ONNX, HYBRID_STUDENT_CKPT)  # fmt: skip
     for path in shipped:
         card = json.loads(path.with_name(path.name + ".json").read_text())
         assert card["classes"] == ["red", "blue", "black"] and card["input"]["shape"] == [1, 3, 224, 224]
@@ -37,7 +41,9 @@ def test_the_student_and_teacher_ship_with_model_cards() -> None:
     strided_elu = json.loads(Path(f"{STRIDED_ELU_STUDENT_ONNX}.json").read_text())
     assert strided_elu["variant"] == "edgenavmamba_student_strided"
     assert strided_elu["model_kwargs"] == {"delta_activation": "elu_plus_one"}
-    for int8 in (STRIDED_STUDENT_INT8, STRIDED_ELU_STUDENT_INT8):
+    hybrid = json.loads(Path(f"{HYBRID_STUDENT_ONNX}.json").read_text())["model_kwargs"]
+    assert hybrid == {"delta_activation": "elu_plus_one", "use_ssm": [False, True, True, True]}
+    for int8 in (STRIDED_STUDENT_INT8, STRIDED_ELU_STUDENT_INT8, HYBRID_STUDENT_INT8):
         assert int8.stat().st_size <= 0.8e6, f"{int8.name}: at most 0.8 MB"
 
 
@@ -47,6 +53,7 @@ def test_the_student_and_teacher_ship_with_model_cards() -> None:
         (STUDENT_CKPT, STUDENT_ONNX),
         (STRIDED_STUDENT_CKPT, STRIDED_STUDENT_ONNX),
         (STRIDED_ELU_STUDENT_CKPT, STRIDED_ELU_STUDENT_ONNX),
+        (HYBRID_STUDENT_CKPT, HYBRID_STUDENT_ONNX),
     ],
 )
 def test_the_shipped_onnx_students_match_their_checkpoints(ckpt: Path, onnx: Path) -> None:

@@ -152,15 +152,16 @@ def test_bad_checkpoints_are_clear_errors(tmp_path: Path, teacher_ckpt: Path) ->
 # --------------------------------------------------------------------------------------------
 # The CLI on the shipped configs
 # --------------------------------------------------------------------------------------------
-TINY_KWARGS = '{"dims": [8, 16, 32, 64], "depths": [1, 1, 1, 1], "head_dim": 16, "head_depth": 1}'
+TINY_KWARGS = {"dims": [8, 16, 32, 64], "depths": [2, 1, 1, 1], "head_dim": 16, "head_depth": 1}
 
 
-def tiny_args(shapes: Path, keep_variant: bool = False) -> list[str]:
-    """Overrides that make any config tiny: the tiny variant, or the config's variant at tiny widths."""
+def tiny_args(shapes: Path, model_kwargs: dict | None = None) -> list[str]:
+    """Overrides that make any config tiny: the tiny variant, or (given the config's
+    ``model_kwargs``) the config's variant and knobs at tiny widths."""
     model = (
-        ["--model.init_args.model_kwargs", TINY_KWARGS]
-        if keep_variant
-        else ["--model.init_args.model", "edgenavmamba_tiny"]
+        ["--model.init_args.model", "edgenavmamba_tiny"]
+        if model_kwargs is None
+        else ["--model.init_args.model_kwargs", json.dumps({**model_kwargs, **TINY_KWARGS})]
     )
     return [
         *model,
@@ -182,10 +183,14 @@ OVERLAYS = sorted(p.name for p in (Path(__file__).parent.parent / "configs/ablat
 def test_fast_dev_run_of_every_config(configs, shapes: Path, teacher_ckpt: Path, tmp_path: Path, monkeypatch) -> None:
     monkeypatch.chdir(tmp_path)  # bare config names resolve to the shipped files from anywhere
     args = ["fit"] + [a for c in configs for a in ("--config", Path(c).name if len(configs) == 1 else c)]
-    ablation = configs[-1].endswith(("nossm.yaml", "unshared.yaml", "strided.yaml", "edge.yaml"))
-    args += [*tiny_args(shapes, keep_variant=ablation), "--trainer.fast_dev_run", "true"]
+    # Overlays that pick a variant or knobs keep them, at tiny widths.
+    overlay = yaml.safe_load((Path(__file__).parent.parent / configs[-1]).read_text())["model"]
+    init_args = overlay.get("init_args", {})
+    keeps_model = len(configs) > 1 and ("model" in init_args or "model_kwargs" in init_args)
+    model_kwargs = init_args.get("model_kwargs", {}) if keeps_model else None
+    args += [*tiny_args(shapes, model_kwargs), "--trainer.fast_dev_run", "true"]
     # Configs that train from ground truth alone (a DetectorModule) take no teacher.
-    module = yaml.safe_load((Path(__file__).parent.parent / configs[-1]).read_text())["model"].get("class_path", "")
+    module = overlay.get("class_path", "")
     if not configs[-1].endswith("teacher.yaml") and not module.endswith("DetectorModule"):
         args += ["--model.init_args.teacher_checkpoint", str(teacher_ckpt)]
     assert main(args) == 0

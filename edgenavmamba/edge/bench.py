@@ -40,6 +40,7 @@ SHIPPED = (
     "edgenavmamba_student",
     "edgenavmamba_student_strided",
     "edgenavmamba_student_strided_elu",
+    "edgenavmamba_student_hybrid",
 )
 BYTES_PER_MB = 2**20
 _PROFILES: dict[tuple, Any] = {}
@@ -250,7 +251,7 @@ def run_bench(
     """Time the models; the result (``rows`` and run settings) as :func:`edgenavmamba.measure.write_results` takes it.
 
     ``models``: ONNX files, or checkpoints to export at ``image_size`` (needs torch); default: the
-    shipped teacher, student, strided student and strided ELU + 1 student. ``variants``: registered
+    shipped teacher and students (:data:`SHIPPED`). ``variants``: registered
     names exported with random weights at ``image_size`` (needs torch). ``threads``: default 1 and
     all cores.
     """

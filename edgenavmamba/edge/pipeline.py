@@ -1,6 +1,6 @@
 """The on-robot loop: frame -> detector -> best box per class -> state -> policy -> action.
 
->>> pipeline = EdgePipeline("edgenavmamba_student_strided_elu.onnx", "ppo_three_boxes.onnx", goal="red")
+>>> pipeline = EdgePipeline("edgenavmamba_student_hybrid.onnx", "ppo_three_boxes.onnx", goal="red")
 >>> summary = pipeline.run(0, on_action=lambda r: robot.send(r.action_name))  # camera 0
 >>> for result in pipeline.stream("frames/"):                                 # or iterate
 ...     print(result.index, result.action_name, result.latency_ms["total"])
@@ -26,7 +26,7 @@ from edgenavmamba.edge.policy import OnnxPolicy
 from edgenavmamba.edge.sources import frames
 from edgenavmamba.edge.state import box_state, state_size
 from edgenavmamba.errors import EdgeNavError
-from edgenavmamba.weights import STRIDED_ELU_STUDENT_ONNX, policy_onnx
+from edgenavmamba.weights import HYBRID_STUDENT_ONNX, policy_onnx
 
 
 @dataclass
@@ -196,8 +196,9 @@ class EdgePipeline:
 # --------------------------------------------------------------------------------------------
 # edgenav run
 # --------------------------------------------------------------------------------------------
-#: The strided student with ELU + 1: the student's accuracy at about half its latency (README, "The edge student").
-DEFAULT_DETECTOR = STRIDED_ELU_STUDENT_ONNX
+#: The hybrid student: the student's accuracy, within seed spread, at under half its latency
+#: (README, "The edge student").
+DEFAULT_DETECTOR = HYBRID_STUDENT_ONNX
 DEFAULT_POLICY = policy_onnx("three_boxes")
 
 
@@ -230,7 +231,7 @@ def run_command(
     detector_path = default_model(
         detector,
         DEFAULT_DETECTOR,
-        "edgenav export --weights CKPT --out edgenavmamba/weights/edgenavmamba_student_strided_elu.onnx",
+        "edgenav export --weights CKPT --out edgenavmamba/weights/edgenavmamba_student_hybrid.onnx",
     )
     policy_path = default_model(
         policy,

@@ -181,8 +181,8 @@ def quantize_int8(
     dequantize pair, which costs more than it saves and compounds rounding through the recurrence.
     Depthwise convolutions, weights under ``min_weight_size`` elements, and the nodes this
     onnxruntime would not fuse into int8 kernels (:func:`unfused_quantized_nodes`) stay float.
-    Activations are uint8 (``activation_type``), which x86 CPUs without VNNI need for fusion;
-    weights are int8, per channel.
+    Activations are uint8 (``activation_type``): with int8 ones no layer of the student fused on
+    the x86 machine this was built on. Weights are int8, per channel.
 
     The card is the fp32 one plus ``precision: int8`` and a ``quantization`` record (calibration
     images, and the largest difference from fp32 on them). Both files are written to temporary

@@ -288,16 +288,33 @@ class PatchMerging(nn.Sequential):
 
 
 class EdgeNavMambaStage(nn.Module):
-    """Optional patch merging, then ``depth`` Lite-Conv-SSM blocks."""
+    """Optional patch merging, then ``depth`` Lite-Conv-SSM blocks (``use_ssm``: one flag per block)."""
 
-    def __init__(self, in_dim: int, dim: int, depth: int, downsample: bool, **block_kwargs) -> None:
+    def __init__(
+        self, in_dim: int, dim: int, depth: int, downsample: bool, use_ssm: Sequence[bool] | None = None, **block_kwargs
+    ) -> None:
         super().__init__()
         norm_layer = block_kwargs.get("norm_layer", "layernorm")
+        use_ssm = [True] * depth if use_ssm is None else list(use_ssm)
         self.downsample = PatchMerging(in_dim, dim, norm_layer) if downsample else nn.Identity()
-        self.blocks = nn.Sequential(*(LiteConvSSMBlock(dim, **block_kwargs) for _ in range(depth)))
+        self.blocks = nn.Sequential(*(LiteConvSSMBlock(dim, use_ssm=flag, **block_kwargs) for flag in use_ssm))
 
     def forward(self, x: Tensor) -> Tensor:
         return self.blocks(self.downsample(x))
+
+
+def _ssm_per_block(use_ssm: bool | Sequence[bool | Sequence[bool]], depths: Sequence[int]) -> list[list[bool]]:
+    """``use_ssm`` spelled out: one flag per block of each stage."""
+    stages = [use_ssm] * len(depths) if isinstance(use_ssm, bool) else list(use_ssm)
+    if len(stages) != len(depths):
+        raise ValueError(f"use_ssm takes one bool or {len(depths)} entries (one per stage), got {use_ssm}")
+    flags = [
+        [stage] * depth if isinstance(stage, bool) else list(stage) if isinstance(stage, Sequence) else [stage]
+        for stage, depth in zip(stages, depths, strict=True)
+    ]
+    if any(len(f) != d or not all(isinstance(x, bool) for x in f) for f, d in zip(flags, depths, strict=True)):
+        raise ValueError(f"use_ssm: each stage takes one bool or one per block (depths {tuple(depths)}), got {use_ssm}")
+    return flags
 
 
 class DetectionHead(nn.Module):
@@ -359,6 +376,11 @@ class EdgeNavMamba(nn.Module):
     LiteSS2D), 2 scans interleaved sub-grids one direction each (see :class:`LiteSS2D`). The last
     stage's map can be odd, so it always scans with stride 1.
 
+    ``use_ssm`` is one flag for every block, or one entry per stage, each a flag for the stage or
+    one per block: ``False`` replaces a block's SSM branch by a conv branch over all its channels
+    (the *no-SSM* ablation, or a hybrid with conv-only blocks in stage 1, where the map is largest
+    and the scan costs most).
+
     ``norm_layer`` (LayerNorm, as VMamba, or BatchNorm) is the norm of the feature maps: after the
     patch embedding, before patch merging and before each SSM branch (LiteSS2D's own output norm
     stays LayerNorm); ``delta_activation`` (softplus, as Mamba, or ELU + 1) maps
@@ -375,7 +397,7 @@ class EdgeNavMamba(nn.Module):
         d_state: int = DEFAULT_D_STATE,
         expand: float = 2.0,
         shared_directions: bool = True,
-        use_ssm: bool = True,
+        use_ssm: bool | Sequence[bool | Sequence[bool]] = True,
         head_dim: int = 64,
         head_depth: int = 3,
         conv_depth: int = 2,
@@ -390,6 +412,7 @@ class EdgeNavMamba(nn.Module):
             raise ValueError(
                 f"dims, depths and scan_strides need four entries (one per stage), got {dims}, {depths}, {scan_strides}"
             )
+        ssm_blocks = _ssm_per_block(use_ssm, depths)
         if scan_strides[3] != 1:
             # At inputs that are multiples of 32, only the last map can have an odd side.
             raise ValueError(f"the last stage cannot take a strided scan (its map may be odd), got {scan_strides}")
@@ -401,7 +424,6 @@ class EdgeNavMamba(nn.Module):
             d_state=d_state,
             expand=expand,
             shared_directions=shared_directions,
-            use_ssm=use_ssm,
             conv_depth=conv_depth,
             scan_backend=scan_backend,
             scan_chunk_size=scan_chunk_size,
@@ -410,7 +432,13 @@ class EdgeNavMamba(nn.Module):
         )
         self.stages = nn.ModuleList(
             EdgeNavMambaStage(
-                dims[max(i - 1, 0)], dims[i], depths[i], downsample=i > 0, scan_stride=scan_strides[i], **block_kwargs
+                dims[max(i - 1, 0)],
+                dims[i],
+                depths[i],
+                downsample=i > 0,
+                scan_stride=scan_strides[i],
+                use_ssm=ssm_blocks[i],
+                **block_kwargs,
             )
             for i in range(4)
         )

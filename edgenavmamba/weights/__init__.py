@@ -14,10 +14,14 @@ TEACHER_CKPT = WEIGHTS_DIR / "edgenavmamba_teacher.ckpt"
 STRIDED_STUDENT_ONNX = WEIGHTS_DIR / "edgenavmamba_student_strided.onnx"
 STRIDED_STUDENT_CKPT = WEIGHTS_DIR / "edgenavmamba_student_strided.ckpt"
 STRIDED_STUDENT_INT8 = WEIGHTS_DIR / "edgenavmamba_student_strided_int8.onnx"
-#: The strided student with ELU + 1 for softplus: its accuracy, 9% faster; the one to deploy.
+#: The strided student with ELU + 1 for softplus: its accuracy, 6-12% faster.
 STRIDED_ELU_STUDENT_ONNX = WEIGHTS_DIR / "edgenavmamba_student_strided_elu.onnx"
 STRIDED_ELU_STUDENT_CKPT = WEIGHTS_DIR / "edgenavmamba_student_strided_elu.ckpt"
 STRIDED_ELU_STUDENT_INT8 = WEIGHTS_DIR / "edgenavmamba_student_strided_elu_int8.onnx"
+#: That student with a conv-only stage 1: the fastest, as accurate within seed spread; the one to deploy.
+HYBRID_STUDENT_ONNX = WEIGHTS_DIR / "edgenavmamba_student_hybrid.onnx"
+HYBRID_STUDENT_CKPT = WEIGHTS_DIR / "edgenavmamba_student_hybrid.ckpt"
+HYBRID_STUDENT_INT8 = WEIGHTS_DIR / "edgenavmamba_student_hybrid_int8.onnx"
 
 
 def policy_zip(scenario: str) -> Path:

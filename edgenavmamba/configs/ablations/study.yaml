@@ -35,3 +35,11 @@ runs:
     configs: [student.yaml, ablations/student_edge.yaml]
   - name: student_strided_elu
     configs: [student.yaml, ablations/student_strided_elu.yaml]
+  - name: student_hybrid
+    configs: [student.yaml, ablations/student_hybrid.yaml]
+  - name: student_half_hybrid
+    configs: [student.yaml, ablations/student_half_hybrid.yaml]
+  - name: student_strided_elu_seed1
+    configs: [student.yaml, ablations/student_strided_elu_seed1.yaml]
+  - name: student_hybrid_seed1
+    configs: [student.yaml, ablations/student_hybrid_seed1.yaml]
