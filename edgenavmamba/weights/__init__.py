@@ -10,18 +10,21 @@ STUDENT_ONNX = WEIGHTS_DIR / "edgenavmamba_student.onnx"
 STUDENT_CKPT = WEIGHTS_DIR / "edgenavmamba_student.ckpt"
 TEACHER_ONNX = WEIGHTS_DIR / "edgenavmamba_teacher.onnx"
 TEACHER_CKPT = WEIGHTS_DIR / "edgenavmamba_teacher.ckpt"
+
+
+def detector_files(name: str) -> tuple[Path, Path, Path]:
+    """A shipped detector's fp32 ONNX, weights-only checkpoint and int8 ONNX."""
+    return WEIGHTS_DIR / f"{name}.onnx", WEIGHTS_DIR / f"{name}.ckpt", WEIGHTS_DIR / f"{name}_int8.onnx"
+
+
 #: The strided student: the paper's student with strided scans.
-STRIDED_STUDENT_ONNX = WEIGHTS_DIR / "edgenavmamba_student_strided.onnx"
-STRIDED_STUDENT_CKPT = WEIGHTS_DIR / "edgenavmamba_student_strided.ckpt"
-STRIDED_STUDENT_INT8 = WEIGHTS_DIR / "edgenavmamba_student_strided_int8.onnx"
+STRIDED_STUDENT_ONNX, STRIDED_STUDENT_CKPT, STRIDED_STUDENT_INT8 = detector_files("edgenavmamba_student_strided")
 #: The strided student with ELU + 1 for softplus: its accuracy, 6-12% faster.
-STRIDED_ELU_STUDENT_ONNX = WEIGHTS_DIR / "edgenavmamba_student_strided_elu.onnx"
-STRIDED_ELU_STUDENT_CKPT = WEIGHTS_DIR / "edgenavmamba_student_strided_elu.ckpt"
-STRIDED_ELU_STUDENT_INT8 = WEIGHTS_DIR / "edgenavmamba_student_strided_elu_int8.onnx"
+STRIDED_ELU_STUDENT_ONNX, STRIDED_ELU_STUDENT_CKPT, STRIDED_ELU_STUDENT_INT8 = detector_files(
+    "edgenavmamba_student_strided_elu"
+)
 #: That student with a conv-only stage 1: the fastest, as accurate within seed spread; the one to deploy.
-HYBRID_STUDENT_ONNX = WEIGHTS_DIR / "edgenavmamba_student_hybrid.onnx"
-HYBRID_STUDENT_CKPT = WEIGHTS_DIR / "edgenavmamba_student_hybrid.ckpt"
-HYBRID_STUDENT_INT8 = WEIGHTS_DIR / "edgenavmamba_student_hybrid_int8.onnx"
+HYBRID_STUDENT_ONNX, HYBRID_STUDENT_CKPT, HYBRID_STUDENT_INT8 = detector_files("edgenavmamba_student_hybrid")
 
 
 def policy_zip(scenario: str) -> Path:

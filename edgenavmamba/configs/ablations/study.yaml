@@ -43,3 +43,7 @@ runs:
     configs: [student.yaml, ablations/student_strided_elu_seed1.yaml]
   - name: student_hybrid_seed1
     configs: [student.yaml, ablations/student_hybrid_seed1.yaml]
+  - name: student_strided_elu_seed2
+    configs: [student.yaml, ablations/student_strided_elu_seed2.yaml]
+  - name: student_hybrid_seed2
+    configs: [student.yaml, ablations/student_hybrid_seed2.yaml]
