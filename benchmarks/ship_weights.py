@@ -9,7 +9,7 @@
         --strided-elu-student runs/student_strided_elu/checkpoints/best.ckpt \\
         --out benchmarks/results/shipped_strided_elu_weights.json
     python benchmarks/ship_weights.py --data data/shapes \\
-        --hybrid-student runs/student_hybrid/checkpoints/best.ckpt \\
+        --hybrid-student runs/student_hybrid_seed1/checkpoints/best.ckpt \\
         --out benchmarks/results/shipped_hybrid_weights.json
 
 Exports each detector given to ONNX and to a weights-only checkpoint, each with its model card,
@@ -89,11 +89,10 @@ def ship(args: argparse.Namespace) -> int:
     payload = {"benchmark": "shipped_weights", "data": args.data, "shipped": shipped, "tolerance": TOLERANCE,
                "within_tolerance": within}  # fmt: skip
     for key, check in checks.items():
-        prefix = "student" if key == "student" else key
-        payload[f"{prefix}_ckpt"] = _shipped_path(check["ckpt"])
+        payload[f"{key}_ckpt"] = _shipped_path(check["ckpt"])
         if "onnx" in check:
-            payload[f"{prefix}_onnx"] = _shipped_path(check["onnx"])
-            payload[f"{prefix}_abs_difference"] = check["abs_difference"]
+            payload[f"{key}_onnx"] = _shipped_path(check["onnx"])
+            payload[f"{key}_abs_difference"] = check["abs_difference"]
             print(f"{SHIPPED_AS[key][0]}: ONNX vs checkpoint, |d mAP@0.5| {check['abs_difference']['map50']:.4f}, "
                   f"|d mAP@0.5:0.95| {check['abs_difference']['map50_95']:.4f}")  # fmt: skip
     if "student_abs_difference" in payload:  # the layout the README's table reads

@@ -288,14 +288,11 @@ class PatchMerging(nn.Sequential):
 
 
 class EdgeNavMambaStage(nn.Module):
-    """Optional patch merging, then ``depth`` Lite-Conv-SSM blocks (``use_ssm``: one flag per block)."""
+    """Optional patch merging, then one Lite-Conv-SSM block per ``use_ssm`` flag (``False``: conv only)."""
 
-    def __init__(
-        self, in_dim: int, dim: int, depth: int, downsample: bool, use_ssm: Sequence[bool] | None = None, **block_kwargs
-    ) -> None:
+    def __init__(self, in_dim: int, dim: int, use_ssm: Sequence[bool], downsample: bool, **block_kwargs) -> None:
         super().__init__()
         norm_layer = block_kwargs.get("norm_layer", "layernorm")
-        use_ssm = [True] * depth if use_ssm is None else list(use_ssm)
         self.downsample = PatchMerging(in_dim, dim, norm_layer) if downsample else nn.Identity()
         self.blocks = nn.Sequential(*(LiteConvSSMBlock(dim, use_ssm=flag, **block_kwargs) for flag in use_ssm))
 
@@ -434,10 +431,9 @@ class EdgeNavMamba(nn.Module):
             EdgeNavMambaStage(
                 dims[max(i - 1, 0)],
                 dims[i],
-                depths[i],
+                ssm_blocks[i],
                 downsample=i > 0,
                 scan_stride=scan_strides[i],
-                use_ssm=ssm_blocks[i],
                 **block_kwargs,
             )
             for i in range(4)
@@ -543,7 +539,7 @@ def edgenavmamba_student_unshared(pretrained: bool = False, **kwargs) -> EdgeNav
 @register_model
 def edgenavmamba_student_strided(pretrained: bool = False, **kwargs) -> EdgeNavMamba:
     """The student with strided scans in stages 1-3 (EfficientVMamba's ES2D): each token is
-    scanned once instead of four times there. The student to deploy (README, "The edge student")."""
+    scanned once instead of four times there. The deployed students build on it (README, "The edge student")."""
     args = {**_STUDENT, "scan_strides": STRIDED_SCANS, **kwargs}
     return _create_edgenavmamba("edgenavmamba_student_strided", pretrained, **args)
 
