@@ -332,12 +332,14 @@ TABLES: dict[str, Callable[[], str | None]] = {
     "int8_strided": _int8_table("int8_strided_accuracy", "strided student ONNX"),
     "int8_strided_elu": _int8_table("int8_strided_elu_accuracy", "strided ELU + 1 student ONNX"),
     "int8_hybrid": _int8_table("int8_hybrid_accuracy", "hybrid student ONNX"),
+    "int8_dense_head": _int8_table("int8_dense_head_accuracy", "dense-head student ONNX"),
     "edge": _bench_table("edge_bench"),
     "edge_variants": _bench_table("edge_variants_bench"),  # the paper's student against the strided ones
     "exact_rewrites": _bench_table("exact_rewrites_bench"),  # the same weights before and after the rewrites
     "scan_layout": _bench_table("scan_layout_bench"),  # the gather against the index-free scan layout
     "int8_variants": _bench_table("int8_variants_bench"),  # ways to build the int8 student
     "int8_storage": _bench_table("int8_storage_bench"),  # how the int8 file stores its constants
+    "int8_selection": _bench_table("int8_selection_bench"),  # which layers int8 pays for
     "nav_throughput": nav_throughput_table,
     "shipped": _shipped_table("shipped_weights", "student", "edgenavmamba_student"),
     "shipped_strided": _shipped_table("shipped_strided_weights", "strided_student", "edgenavmamba_student_strided"),
@@ -345,6 +347,9 @@ TABLES: dict[str, Callable[[], str | None]] = {
         "shipped_strided_elu_weights", "strided_elu_student", "edgenavmamba_student_strided_elu"
     ),
     "shipped_hybrid": _shipped_table("shipped_hybrid_weights", "hybrid_student", "edgenavmamba_student_hybrid"),
+    "shipped_dense_head": _shipped_table(
+        "shipped_dense_head_weights", "dense_head_student", "edgenavmamba_student_dense_head"
+    ),
     "detection": detection_table,
     "ablations": ablations_table,
     "navigation": navigation_table,

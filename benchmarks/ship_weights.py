@@ -11,6 +11,9 @@
     python benchmarks/ship_weights.py --data data/shapes \\
         --hybrid-student runs/student_hybrid_seed1/checkpoints/best.ckpt \\
         --out benchmarks/results/shipped_hybrid_weights.json
+    python benchmarks/ship_weights.py --data data/shapes \\
+        --dense-head-student runs/student_hybrid_dense_head_seed1/checkpoints/best.ckpt \\
+        --out benchmarks/results/shipped_dense_head_weights.json
 
 Exports each detector given to ONNX and to a weights-only checkpoint, each with its model card,
 evaluates every student's ONNX file and its checkpoint on the val split, and moves the files into
@@ -40,7 +43,8 @@ TOLERANCE = 0.005
 SHIPPED_AS = {"student": ("edgenavmamba_student", True), "teacher": ("edgenavmamba_teacher", False),
               "strided_student": ("edgenavmamba_student_strided", True),
               "strided_elu_student": ("edgenavmamba_student_strided_elu", True),
-              "hybrid_student": ("edgenavmamba_student_hybrid", True)}  # fmt: skip
+              "hybrid_student": ("edgenavmamba_student_hybrid", True),
+              "dense_head_student": ("edgenavmamba_student_dense_head", True)}  # fmt: skip
 
 
 def run_config(checkpoint: Path) -> str | None:
@@ -113,6 +117,11 @@ def main() -> int:
     )
     parser.add_argument(
         "--hybrid-student", type=Path, help="checkpoint to ship as edgenavmamba_student_hybrid (conv-only stage 1)"
+    )
+    parser.add_argument(
+        "--dense-head-student",
+        type=Path,
+        help="checkpoint to ship as edgenavmamba_student_dense_head (the hybrid with ReLU and a dense head)",
     )
     parser.add_argument("--image-size", type=int, default=224)
     parser.add_argument("--out", type=Path, default=RESULTS / "shipped_weights.json")

@@ -261,24 +261,25 @@ def _add_export_args(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--calib-data", default=None, help="--int8: YOLO dataset folder; its images/train calibrate")
     parser.add_argument("--calib-images", type=positive_int, default=64, help="--int8: calibration images (default 64)")
-    _add_min_weight_arg(parser)
+    _add_min_intensity_arg(parser)
 
 
-def _add_min_weight_arg(parser: argparse.ArgumentParser) -> None:
+def _add_min_intensity_arg(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--int8-min-weight",
+        "--int8-min-intensity",
         type=non_negative_int,
         default=None,
         metavar="N",
-        help="--int8: Conv/MatMul layers whose weight has fewer than N elements stay float "
-        "(default: edgenavmamba.edge.quantize.MIN_QUANTIZED_WEIGHT_SIZE; 0 quantizes all)",
+        help="--int8: quantize only runs of Conv/MatMul layers that do at least N multiply-accumulates per "
+        "value entering or leaving int8 (default: edgenavmamba.edge.quantize.MIN_INT8_INTENSITY; 0 quantizes "
+        "every layer that fuses)",
     )
 
 
-def _min_weight(args: argparse.Namespace) -> int:
-    from edgenavmamba.edge.quantize import MIN_QUANTIZED_WEIGHT_SIZE
+def _min_intensity(args: argparse.Namespace) -> int:
+    from edgenavmamba.edge.quantize import MIN_INT8_INTENSITY
 
-    return MIN_QUANTIZED_WEIGHT_SIZE if args.int8_min_weight is None else args.int8_min_weight
+    return MIN_INT8_INTENSITY if args.int8_min_intensity is None else args.int8_min_intensity
 
 
 def _run_export(args: argparse.Namespace) -> int:
@@ -304,14 +305,14 @@ def _run_export_int8(args: argparse.Namespace, weights: Path) -> int:
     if args.calib_data is None:
         raise EdgeNavError("--int8 needs --calib-data DATASET: a YOLO folder whose images/train calibrate the ranges")
     if weights.suffix == ".onnx":
-        path = quantize_int8(weights, args.out, args.calib_data, args.calib_images, min_weight_size=_min_weight(args))
+        path = quantize_int8(weights, args.out, args.calib_data, args.calib_images, min_intensity=_min_intensity(args))
     else:
         from edgenavmamba.training.callbacks import export_checkpoint
 
         with tempfile.TemporaryDirectory() as tmp:  # the fp32 export, quantized, then dropped
             fp32 = Path(tmp) / f"{Path(args.out).stem.removesuffix('_int8')}.onnx"
             export_checkpoint(weights, fp32, "onnx", args.image_size)
-            path = quantize_int8(fp32, args.out, args.calib_data, args.calib_images, min_weight_size=_min_weight(args))
+            path = quantize_int8(fp32, args.out, args.calib_data, args.calib_images, min_intensity=_min_intensity(args))
     print(f"wrote {path} (int8) and {path.name}.json")
     return 0
 
@@ -365,7 +366,7 @@ def _add_bench_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--int8", action="store_true", help="also each model's int8 copy (X_int8.onnx, or quantized)")
     parser.add_argument("--calib-data", default=None, help="--int8: YOLO dataset folder to quantize with")
     parser.add_argument("--calib-images", type=positive_int, default=64)
-    _add_min_weight_arg(parser)
+    _add_min_intensity_arg(parser)
     parser.add_argument("--threads", type=int, nargs="+", default=None, help="default: 1 and all cores")
     parser.add_argument("--repeats", type=positive_int, default=50)
     parser.add_argument("--warmup", type=int, default=5)
@@ -386,7 +387,7 @@ def _run_bench(args: argparse.Namespace) -> int:
         int8=args.int8,
         calib_data=args.calib_data,
         calib_images=args.calib_images,
-        min_weight_size=_min_weight(args),
+        min_intensity=_min_intensity(args),
         threads=args.threads,
         repeats=args.repeats,
         warmup=args.warmup,

@@ -23,7 +23,15 @@ import edgenavmamba
 from edgenavmamba.cli import main
 from edgenavmamba.edge import EdgePipeline, MissingModelCardWarning, OnnxDetector, box_state, frames
 from edgenavmamba.edge import power as pw
-from edgenavmamba.edge.quantize import unfused_quantized_nodes
+from edgenavmamba.edge.quantize import (
+    QUANTIZED_OP_TYPES,
+    activations_after,
+    int8_runs,
+    low_gain_nodes,
+    quantize_int8,
+    unfused_quantized_nodes,
+    weighted_nodes,
+)
 
 SIZE = 64  # detector input
 RENDER = 96  # recorded frames (resized to SIZE by both paths)
@@ -211,7 +219,7 @@ def test_importing_the_package_registers_the_variants_once_timm_is_imported() ->
 def test_int8_from_a_checkpoint_is_a_qdq_model_that_runs(edge, tmp_path: Path) -> None:
     out = tmp_path / "tiny_int8.onnx"
     argv = ["export", "--weights", str(edge.ckpt), "--int8", "--calib-data", str(edge.yolo), "--out", str(out)]
-    assert main([*argv, "--image-size", str(SIZE), "--int8-min-weight", "0"]) == 0  # the tiny model's weights are small
+    assert main([*argv, "--image-size", str(SIZE), "--int8-min-intensity", "0"]) == 0  # the tiny model is small
     ops = {node.op_type for node in onnx.load(str(out)).graph.node}
     assert {"QuantizeLinear", "DequantizeLinear"} <= ops and "ConvInteger" not in ops
     card = json.loads(out.with_name(out.name + ".json").read_text())
@@ -227,12 +235,60 @@ def test_int8_from_a_checkpoint_is_a_qdq_model_that_runs(edge, tmp_path: Path) -
     assert EdgePipeline(out, edge.policy).run(edge.frames, max_frames=2).frames == 2
 
 
+def test_int8_runs_group_the_layers_that_pass_int8_values(tmp_path: Path) -> None:
+    import torch
+
+    from edgenavmamba.export import export_onnx
+    from edgenavmamba.models import create_detector
+
+    torch.manual_seed(0)
+    model = create_detector("edgenavmamba_tiny", conv_act="relu", head_conv="dense", head_dim=16, head_depth=2)
+    fp32 = export_onnx(model, tmp_path / "relu.onnx", (SIZE, SIZE)).path
+    runs = int8_runs(fp32)
+    graph = onnx.load(str(fp32)).graph
+    weights = {t.name: list(t.dims) for t in graph.initializer}
+    layers = {n.name: weights[n.input[1]] for n in graph.node if n.op_type == "Conv"}
+    in_runs = [name for run in runs for name in run.layers]
+    assert len(in_runs) == len(set(in_runs))
+    # The RGB stem's 3x3x3 sums are too short, and depthwise convs stay float.
+    convs = [layers[n] for n in in_runs if n in layers]
+    assert convs and not [w for w in convs if w[1:] == [3, 3, 3] or w[1] == 1]
+    # The dense head's two 3x3 convs (16 x 16 x 3 x 3 = 144 products) hand int8 values on through a folded Relu.
+    tower = max(runs, key=lambda run: len(run.layers))
+    assert len(tower.layers) >= 2 and all(layers[n] == [16, 16, 3, 3] for n in tower.layers[-2:])
+    assert tower.boundary_values > 0 and tower.intensity == tower.macs / tower.boundary_values
+    assert runs == sorted(runs, key=lambda run: -run.intensity)
+    everything = low_gain_nodes(fp32, QUANTIZED_OP_TYPES, float("inf"))
+    assert set(in_runs) <= set(everything) and low_gain_nodes(fp32, QUANTIZED_OP_TYPES, 0) == []
+    assert set(tower.layers).isdisjoint(low_gain_nodes(fp32, QUANTIZED_OP_TYPES, tower.intensity))
+
+
+def test_int8_folds_the_relu_after_a_quantized_conv(edge, tmp_path: Path) -> None:
+    import torch
+
+    from edgenavmamba.export import export_onnx
+    from edgenavmamba.models import create_detector
+
+    torch.manual_seed(0)
+    fp32 = export_onnx(create_detector("edgenavmamba_tiny", conv_act="relu"), tmp_path / "relu.onnx", (SIZE, SIZE)).path
+    relus = activations_after(fp32, set(weighted_nodes(onnx.load(str(fp32)).graph, QUANTIZED_OP_TYPES)))
+    assert relus  # conv -> BN (folded) -> ReLU in the stem, the conv branches and the head
+    with pytest.warns(MissingModelCardWarning):
+        out = quantize_int8(fp32, tmp_path / "relu_int8.onnx", edge.yolo, min_intensity=0)
+    card = json.loads(out.with_name(out.name + ".json").read_text())["quantization"]
+    assert card["relus_folded"] > 0 and card["min_intensity"] == 0 and card["min_reduction"] == 0
+    # A folded Relu is gone from the graph: its int8 conv's output range starts at 0.
+    count = [sum(n.op_type == "Relu" for n in onnx.load(str(p)).graph.node) for p in (fp32, out)]
+    assert count[1] < count[0]
+    assert unfused_quantized_nodes(out) == []
+
+
 def test_int8_that_would_quantize_nothing_is_a_one_line_error(edge, tmp_path: Path, capsys) -> None:
     out = tmp_path / "none_int8.onnx"
     argv = ["export", "--weights", str(edge.detector), "--int8", "--calib-data", str(edge.yolo), "--out", str(out)]
-    assert main([*argv, "--int8-min-weight", str(10**9)]) == 2
+    assert main([*argv, "--int8-min-intensity", str(10**9)]) == 2
     error = capsys.readouterr().err
-    assert "lower --int8-min-weight" in error and len(error.strip().splitlines()) == 1
+    assert "lower --int8-min-intensity" in error and len(error.strip().splitlines()) == 1
     assert not out.exists() and not list(tmp_path.glob(".partial.*"))
 
 
@@ -261,8 +317,8 @@ def test_bench_times_fp32_and_int8_at_one_and_two_threads(edge, tmp_path: Path, 
     from edgenavmamba.edge.bench import add_ratios, markdown_table
 
     out = tmp_path / "edge_bench.json"
-    argv = ["bench", "--models", str(edge.detector), "--int8", "--calib-data", str(edge.yolo), "--int8-min-weight", "0"]
-    argv += ["--threads", "1", "2"]
+    argv = ["bench", "--models", str(edge.detector), "--int8", "--calib-data", str(edge.yolo)]
+    argv += ["--int8-min-intensity", "0", "--threads", "1", "2"]
     assert main([*argv, "--repeats", "3", "--warmup", "1", "--out", str(out), "--json"]) == 0
     record = json.loads(capsys.readouterr().out)
     assert record == json.loads(out.read_text())

@@ -147,6 +147,22 @@ def test_unknown_norm_or_delta_activation_is_rejected() -> None:
         create_detector("edgenavmamba_tiny", delta_activation="relu")
 
 
+def test_relu_and_dense_head_change_only_the_conv_layers() -> None:
+    model = create_detector("edgenavmamba_tiny", conv_act="relu", head_conv="dense", head_dim=8)
+    # ReLU after every conv layer; LiteSS2D's gate before the scan stays SiLU.
+    silu = [name for name, m in model.named_modules() if isinstance(m, torch.nn.SiLU)]
+    assert silu and all(name.endswith("ssm.act") for name in silu)
+    assert any(isinstance(m, torch.nn.ReLU) for m in model.patch_embed)
+    blocks = [*model.head.fuse.modules(), *model.head.tower.modules()]
+    head_convs = [m for m in blocks if isinstance(m, torch.nn.Conv2d)]
+    assert head_convs and all(c.kernel_size == (3, 3) and c.groups == 1 and c.in_channels == 8 for c in head_convs)
+    assert model(torch.randn(1, 3, 64, 64)).shape == (1, 8 * 8, 4 + 1 + 3)
+    with pytest.raises(ValueError, match="unknown conv activation"):
+        create_detector("edgenavmamba_tiny", conv_act="gelu")
+    with pytest.raises(ValueError, match="unknown head conv"):
+        create_detector("edgenavmamba_tiny", head_conv="deformable")
+
+
 def test_d_state_is_a_constructor_knob() -> None:
     model = create_detector("edgenavmamba_tiny", d_state=4)
     cores = [m for m in model.modules() if isinstance(m, S6Core)]

@@ -11,6 +11,9 @@ import torch
 from edgenavmamba.cli import main
 from edgenavmamba.training.module import load_detector_checkpoint
 from edgenavmamba.weights import (
+    DENSE_HEAD_STUDENT_CKPT,
+    DENSE_HEAD_STUDENT_INT8,
+    DENSE_HEAD_STUDENT_ONNX,
     HYBRID_STUDENT_CKPT,
     HYBRID_STUDENT_INT8,
     HYBRID_STUDENT_ONNX,
@@ -30,7 +33,7 @@ from edgenavmamba.weights import (
 def test_the_student_and_teacher_ship_with_model_cards() -> None:
     shipped = (STUDENT_ONNX, STUDENT_CKPT, TEACHER_ONNX, TEACHER_CKPT, STRIDED_STUDENT_ONNX, STRIDED_STUDENT_CKPT,
                STRIDED_ELU_STUDENT_ONNX, STRIDED_ELU_STUDENT_CKPT,
-               HYBRID_STUDENT_ONNX, HYBRID_STUDENT_CKPT)  # fmt: skip
+               HYBRID_STUDENT_ONNX, HYBRID_STUDENT_CKPT, DENSE_HEAD_STUDENT_ONNX, DENSE_HEAD_STUDENT_CKPT)  # fmt: skip
     for path in shipped:
         card = json.loads(path.with_name(path.name + ".json").read_text())
         assert card["classes"] == ["red", "blue", "black"] and card["input"]["shape"] == [1, 3, 224, 224]
@@ -43,7 +46,9 @@ def test_the_student_and_teacher_ship_with_model_cards() -> None:
     assert strided_elu["model_kwargs"] == {"delta_activation": "elu_plus_one"}
     hybrid = json.loads(Path(f"{HYBRID_STUDENT_ONNX}.json").read_text())["model_kwargs"]
     assert hybrid == {"delta_activation": "elu_plus_one", "use_ssm": [False, True, True, True]}
-    for int8 in (STRIDED_STUDENT_INT8, STRIDED_ELU_STUDENT_INT8, HYBRID_STUDENT_INT8):
+    dense_head = json.loads(Path(f"{DENSE_HEAD_STUDENT_ONNX}.json").read_text())["model_kwargs"]
+    assert dense_head == {**hybrid, "conv_act": "relu", "head_conv": "dense", "head_dim": 48}
+    for int8 in (STRIDED_STUDENT_INT8, STRIDED_ELU_STUDENT_INT8, HYBRID_STUDENT_INT8, DENSE_HEAD_STUDENT_INT8):
         assert int8.stat().st_size <= 0.8e6, f"{int8.name}: at most 0.8 MB"
 
 
@@ -54,6 +59,7 @@ def test_the_student_and_teacher_ship_with_model_cards() -> None:
         (STRIDED_STUDENT_CKPT, STRIDED_STUDENT_ONNX),
         (STRIDED_ELU_STUDENT_CKPT, STRIDED_ELU_STUDENT_ONNX),
         (HYBRID_STUDENT_CKPT, HYBRID_STUDENT_ONNX),
+        (DENSE_HEAD_STUDENT_CKPT, DENSE_HEAD_STUDENT_ONNX),
     ],
 )
 def test_the_shipped_onnx_students_match_their_checkpoints(ckpt: Path, onnx: Path) -> None:

@@ -41,6 +41,7 @@ SHIPPED = (
     "edgenavmamba_student_strided",
     "edgenavmamba_student_strided_elu",
     "edgenavmamba_student_hybrid",
+    "edgenavmamba_student_dense_head",
 )
 BYTES_PER_MB = 2**20
 _PROFILES: dict[tuple, Any] = {}
@@ -121,7 +122,7 @@ def collect_models(
     calib_images: int,
     folder: Path,
     sources: dict[Path, Path] | None = None,
-    min_weight_size: int | None = None,
+    min_intensity: int | None = None,
 ) -> list[BenchModel]:
     """The files to time: each model, and with ``int8`` its int8 copy (found beside it or quantized).
 
@@ -147,14 +148,14 @@ def collect_models(
                     f"--int8: no {quantized.name} beside {path}; pass --calib-data DATASET to quantize it here, or "
                     f"make it with edgenav export --weights {path} --int8 --calib-data DATASET --out {quantized}"
                 )
-            from edgenavmamba.edge.quantize import MIN_QUANTIZED_WEIGHT_SIZE, quantize_int8
+            from edgenavmamba.edge.quantize import MIN_INT8_INTENSITY, quantize_int8
 
             quantized = quantize_int8(
                 path,
                 folder / f"{name}_{len(entries)}_int8.onnx",
                 calib_data,
                 calib_images,
-                min_weight_size=MIN_QUANTIZED_WEIGHT_SIZE if min_weight_size is None else min_weight_size,
+                min_intensity=MIN_INT8_INTENSITY if min_intensity is None else min_intensity,
             )
         entries.append(BenchModel(name, quantized, "int8", load_card(quantized), untrained, sources.get(path)))
     seen: dict[tuple[str, str], int] = {}
@@ -240,7 +241,7 @@ def run_bench(
     int8: bool = False,
     calib_data: str | os.PathLike | None = None,
     calib_images: int = 64,
-    min_weight_size: int | None = None,
+    min_intensity: int | None = None,
     threads: list[int] | None = None,
     repeats: int = 50,
     warmup: int = 5,
@@ -281,7 +282,7 @@ def run_bench(
                 models = [exported.get(m, m) for m in models]
             if variants:
                 models += export_variants(list(variants), image_size, folder)
-            entries = collect_models(models, int8, calib_data, calib_images, folder, sources, min_weight_size)
+            entries = collect_models(models, int8, calib_data, calib_images, folder, sources, min_intensity)
             idle_w = idle_power_w(reader) if reader else None
             rows = _measure(entries, threads, repeats, warmup, reader, min_block_s, idle_w, progress)
     finally:

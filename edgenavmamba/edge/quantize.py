@@ -19,6 +19,7 @@ import os
 import tempfile
 import warnings
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -87,10 +88,30 @@ def _temp_path(folder: Path, suffix: str) -> Path:
 
 
 QUANTIZED_OP_TYPES = ("Conv", "MatMul", "Gemm")
-#: Convolutions and MatMuls with smaller weights stay float (the early, wide maps): with this
-#: threshold the int8 student is faster than fp32, with 0 it is slower
-#: (benchmarks/results/int8_variants_bench.json).
-MIN_QUANTIZED_WEIGHT_SIZE = 8192
+#: A run of int8 layers is quantized only if it does at least this many multiply-accumulates per
+#: value it quantizes on the way in or dequantizes on the way out: below that, the int8 kernels
+#: save less than those passes and the layout changes around them cost. From a sweep on the x86
+#: CPU this was built on (benchmarks/int8_selection.py): 64 to 512 were as fast there, and the
+#: highest quantizes the fewest layers; on another CPU, run the sweep there.
+MIN_INT8_INTENSITY = 256
+#: Layers whose outputs each sum fewer products than this (input channels x kernel area) stay
+#: float: onnxruntime's int8 kernels lose to its float ones on short sums, such as the RGB stem's 27.
+MIN_QUANTIZED_REDUCTION = 64
+
+
+@dataclass(frozen=True)
+class Int8Run:
+    """Layers that would hand int8 values straight to each other (through a folded Relu at most)."""
+
+    layers: tuple[str, ...]
+    macs: int
+    #: Values quantized on the way into the run or dequantized on the way out.
+    boundary_values: int
+
+    @property
+    def intensity(self) -> float:
+        """Multiply-accumulates per boundary value."""
+        return self.macs / max(self.boundary_values, 1)
 
 
 def depthwise_convs(model: str | os.PathLike) -> list[str]:
@@ -99,23 +120,111 @@ def depthwise_convs(model: str | os.PathLike) -> list[str]:
     import onnx
 
     graph = onnx.load(str(model), load_external_data=False).graph
-    return [
-        n.name for n in graph.node if n.op_type == "Conv" and any(a.name == "group" and a.i > 1 for a in n.attribute)
-    ]
+    return [n.name for n in graph.node if n.op_type == "Conv" and _groups(n) > 1]
 
 
-def small_weight_nodes(model: str | os.PathLike, op_types: tuple[str, ...], min_size: int) -> list[str]:
-    """Names of the ``op_types`` nodes whose weight has fewer than ``min_size`` elements. On the
-    early, wide feature maps a small weight saves less in int8 than quantizing the map costs."""
+def _groups(node) -> int:
+    return next((a.i for a in node.attribute if a.name == "group"), 1)
+
+
+def weighted_nodes(graph, op_types: tuple[str, ...]) -> dict[str, list[int]]:
+    """The ``op_types`` nodes of ``graph`` whose second input is a constant weight, with its shape."""
+    weights = {t.name: list(t.dims) for t in graph.initializer}
+    return {
+        n.name: weights[n.input[1]]
+        for n in graph.node
+        if n.op_type in op_types and len(n.input) > 1 and n.input[1] in weights
+    }
+
+
+def int8_runs(model: str | os.PathLike, op_types: tuple[str, ...] = QUANTIZED_OP_TYPES) -> list[Int8Run]:
+    """The layers that int8 could speed up, grouped into runs, most intense first.
+
+    A layer can be int8 if it has a constant weight, is not depthwise and sums at least
+    :data:`MIN_QUANTIZED_REDUCTION` products per output. Two such layers are in one run when one
+    feeds the other directly or through a Relu (which the int8 kernel folds in). Shapes come from
+    ONNX shape inference; a layer with an unknown output shape counts 0 MACs.
+    """
     import onnx
 
-    graph = onnx.load(str(model)).graph
-    sizes = {t.name: int(np.prod(t.dims)) for t in graph.initializer}
-    return [
-        n.name
-        for n in graph.node
-        if n.op_type in op_types and max((sizes.get(i, 0) for i in n.input[:2]), default=0) < min_size
-    ]
+    graph = onnx.shape_inference.infer_shapes(onnx.load(str(model))).graph
+    dims = {
+        v.name: [d.dim_value for d in v.type.tensor_type.shape.dim]
+        for v in (*graph.value_info, *graph.output, *graph.input)
+    }
+
+    def size(value: str) -> int:
+        shape = dims.get(value)
+        return int(np.prod(shape)) if shape and all(shape) else 0
+
+    consumers: dict[str, list] = {}
+    for node in graph.node:
+        for value in node.input:
+            consumers.setdefault(value, []).append(node)
+    graph_outputs = {v.name for v in graph.output}
+    nodes = {n.name: n for n in graph.node}
+    macs, hands_on = {}, {}  # per layer: its MACs, and the value it passes on (after a lone Relu)
+    for name, weight in weighted_nodes(graph, op_types).items():
+        node = nodes[name]
+        is_conv = node.op_type == "Conv"
+        reduction = int(np.prod(weight[1:])) if is_conv else weight[0]
+        if (is_conv and _groups(node) > 1) or reduction < MIN_QUANTIZED_REDUCTION:
+            continue
+        out = dims.get(node.output[0], [])
+        per_output = int(np.prod(out[2:] if is_conv else out[:-1])) if out and all(out) else 0
+        macs[name] = int(np.prod(weight)) * per_output
+        after = consumers.get(node.output[0], [])
+        relu = len(after) == 1 and after[0].op_type == "Relu" and node.output[0] not in graph_outputs
+        hands_on[name] = after[0].output[0] if relu else node.output[0]
+    layer_of = {value: name for name, value in hands_on.items()}
+    run_of = {name: name for name in macs}  # union-find over "feeds"
+
+    def root(name: str) -> str:
+        while run_of[name] != name:
+            run_of[name] = run_of[run_of[name]]
+            name = run_of[name]
+        return name
+
+    for name in macs:
+        source = layer_of.get(nodes[name].input[0])
+        if source is not None:
+            run_of[root(name)] = root(source)
+    members: dict[str, list[str]] = {}
+    for name in macs:
+        members.setdefault(root(name), []).append(name)
+    runs = []
+    for layers in members.values():
+        inside = set(layers)
+        passed = {hands_on[n] for n in layers}
+        entering = {nodes[n].input[0] for n in layers} - passed
+        leaving = {v for v in passed if v in graph_outputs or any(c.name not in inside for c in consumers.get(v, []))}
+        boundary = sum(size(v) for v in entering | leaving)
+        runs.append(Int8Run(tuple(sorted(layers)), sum(macs[n] for n in layers), boundary))
+    return sorted(runs, key=lambda run: -run.intensity)
+
+
+def low_gain_nodes(
+    model: str | os.PathLike, op_types: tuple[str, ...], min_intensity: float = MIN_INT8_INTENSITY
+) -> list[str]:
+    """Names of the ``op_types`` layers outside every run of at least ``min_intensity`` MACs per
+    boundary value (:func:`int8_runs`): int8 would not speed them up. 0 keeps none back."""
+    import onnx
+
+    if min_intensity == 0:
+        return []
+    kept = {name for run in int8_runs(model, op_types) if run.intensity >= min_intensity for name in run.layers}
+    graph = onnx.load(str(model), load_external_data=False).graph
+    return sorted(set(weighted_nodes(graph, op_types)) - kept)
+
+
+def activations_after(model: str | os.PathLike, node_names: set[str], op_type: str = "Relu") -> list[str]:
+    """The ``op_type`` nodes fed only by one of ``node_names``. Quantizing a Relu after a quantized
+    Conv lets onnxruntime fold it into the int8 convolution (the output's range starts at 0)."""
+    import onnx
+
+    graph = onnx.load(str(model), load_external_data=False).graph
+    producer = {out: node.name for node in graph.node for out in node.output}
+    return [n.name for n in graph.node if n.op_type == op_type and producer.get(n.input[0]) in node_names]
 
 
 #: Quantize, drop the nodes onnxruntime left unfused, quantize again: at most this many times.
@@ -171,7 +280,7 @@ def quantize_int8(
     per_channel: bool = True,
     op_types: tuple[str, ...] = QUANTIZED_OP_TYPES,
     activation_type: str = "QUInt8",
-    min_weight_size: int = MIN_QUANTIZED_WEIGHT_SIZE,
+    min_intensity: float = MIN_INT8_INTENSITY,
     float_weights: str = "int8",
 ) -> Path:
     """Write an int8 QDQ copy of the fp32 detector ``model`` to ``out``, with its model card beside it.
@@ -179,8 +288,11 @@ def quantize_int8(
     Only ``op_types`` are quantized (convolutions and matrix products by default), and of those
     only the ones that pay: the scan's many elementwise ops would each gain a quantize /
     dequantize pair, which costs more than it saves and compounds rounding through the recurrence.
-    Depthwise convolutions, weights under ``min_weight_size`` elements, and the nodes this
-    onnxruntime would not fuse into int8 kernels (:func:`unfused_quantized_nodes`) stay float.
+    Depthwise convolutions, layers outside the runs that do at least ``min_intensity``
+    multiply-accumulates per value entering or leaving int8 (:func:`int8_runs`), and the nodes
+    this onnxruntime would not fuse into int8 kernels (:func:`unfused_quantized_nodes`) stay
+    float. A Relu right after a quantized layer is quantized with it, so that onnxruntime folds
+    it into the int8 kernel.
     Activations are uint8 (``activation_type``): with int8 ones no layer of the student fused on
     the x86 machine this was built on. Weights are int8, per channel.
 
@@ -221,8 +333,11 @@ def quantize_int8(
             source, pre_processed = pre, True
         except Exception:  # symbolic shape inference cannot handle every graph; quantize the original then
             source, pre_processed = model, False
-        kept_float = sorted(set(depthwise_convs(source) + small_weight_nodes(source, op_types, min_weight_size)))
+        candidates = set(weighted_nodes(onnx.load(str(source), load_external_data=False).graph, op_types))
+        kept_float = sorted(set(depthwise_convs(source) + low_gain_nodes(source, op_types, min_intensity)))
+        relus = set(activations_after(source, candidates))
         for _ in range(MAX_FUSION_PASSES):
+            folded = set(activations_after(source, candidates - set(kept_float)))
             with contextlib.redirect_stdout(io.StringIO()):
                 quantize_static(
                     str(source),
@@ -233,8 +348,8 @@ def quantize_int8(
                     activation_type=QuantType[activation_type],
                     weight_type=QuantType.QInt8,
                     calibrate_method=CalibrationMethod.MinMax,
-                    op_types_to_quantize=list(op_types),
-                    nodes_to_exclude=kept_float,
+                    op_types_to_quantize=[*op_types, "Relu"],
+                    nodes_to_exclude=sorted({*kept_float, *(relus - folded)}),
                 )
             unfused = unfused_quantized_nodes(tmp, op_types)
             if not unfused:
@@ -243,9 +358,12 @@ def quantize_int8(
         quiet.setLevel(level)
         num_quantized = len(quantized_nodes(onnx.load(str(tmp)).graph, op_types))
         if num_quantized == 0:
-            hint = "lower --int8-min-weight" if min_weight_size else "keep it float"
+            hint = (
+                "lower --int8-min-intensity (0 quantizes every layer that fuses)" if min_intensity else "keep it float"
+            )
             raise EdgeNavError(
-                f"{model}: no {'/'.join(op_types)} node with a weight of at least {min_weight_size} elements fuses "
+                f"{model}: no run of {'/'.join(op_types)} layers doing at least {min_intensity:g} MACs per value "
+                "entering or leaving int8 fuses "
                 f"into an int8 kernel in this onnxruntime ({activation_type} activations), so int8 would only "
                 f"slow it down; {hint}"
             )
@@ -277,7 +395,9 @@ def quantize_int8(
             "calibrate_method": "MinMax",
             "op_types_quantized": list(op_types),
             "depthwise_convs_kept_float": True,
-            "min_weight_size": min_weight_size,
+            "min_intensity": min_intensity,
+            "min_reduction": MIN_QUANTIZED_REDUCTION if min_intensity else 0,
+            "relus_folded": len(folded),
             "nodes_quantized": num_quantized,
             "nodes_kept_float": len(kept_float),
             "pre_processed": pre_processed,

@@ -41,6 +41,8 @@ DEFAULT_D_STATE = 1
 MAX_STRIDE = 32
 
 NormKind = Literal["layernorm", "batchnorm"]
+ConvActivation = Literal["silu", "relu"]
+HeadConv = Literal["separable", "dense"]
 DeltaActivation = Literal["softplus", "elu_plus_one"]
 #: Each activation with its inverse, for the delta bias init.
 DELTA_ACTIVATIONS: dict[str, tuple[Callable[[Tensor], Tensor], Callable[[Tensor], Tensor]]] = {
@@ -55,6 +57,14 @@ def map_norm(kind: NormKind, channels: int) -> nn.Module:
     if kind not in ("layernorm", "batchnorm"):
         raise ValueError(f"unknown norm {kind!r}; choose layernorm or batchnorm")
     return LayerNorm2d(channels) if kind == "layernorm" else nn.BatchNorm2d(channels)
+
+
+def conv_activation(kind: ConvActivation) -> nn.Module:
+    """The activation after the convolutions. SiLU as VMamba; ReLU folds into onnxruntime's int8
+    convolutions, so a quantized conv's output needs no float pass before the next layer."""
+    if kind not in ("silu", "relu"):
+        raise ValueError(f"unknown conv activation {kind!r}; choose silu or relu")
+    return nn.SiLU() if kind == "silu" else nn.ReLU()
 
 
 # --------------------------------------------------------------------------------------------
@@ -188,23 +198,32 @@ class LiteSS2D(nn.Module):
 
 
 class DepthwiseSeparable(nn.Sequential):
-    """Depthwise 3x3 -> BN -> pointwise -> BN -> SiLU."""
+    """Depthwise 3x3 -> BN -> pointwise -> BN -> activation (SiLU or ReLU)."""
 
-    def __init__(self, in_dim: int, out_dim: int) -> None:
+    def __init__(self, in_dim: int, out_dim: int, act: ConvActivation = "silu") -> None:
         super().__init__(
             nn.Conv2d(in_dim, in_dim, 3, padding=1, groups=in_dim, bias=False),
             nn.BatchNorm2d(in_dim),
             nn.Conv2d(in_dim, out_dim, 1, bias=False),
             nn.BatchNorm2d(out_dim),
-            nn.SiLU(),
+            conv_activation(act),
+        )
+
+
+class ConvBnAct(nn.Sequential):
+    """Dense 3x3 conv -> BN -> activation: the head's block when ``head_conv="dense"``."""
+
+    def __init__(self, in_dim: int, out_dim: int, act: ConvActivation = "silu") -> None:
+        super().__init__(
+            nn.Conv2d(in_dim, out_dim, 3, padding=1, bias=False), nn.BatchNorm2d(out_dim), conv_activation(act)
         )
 
 
 class ConvBranch(nn.Sequential):
     """Local features: ``depth`` depthwise-separable convs (MedMamba's two 3x3 convs, factorised)."""
 
-    def __init__(self, dim: int, depth: int = 2) -> None:
-        super().__init__(*(DepthwiseSeparable(dim, dim) for _ in range(depth)))
+    def __init__(self, dim: int, depth: int = 2, act: ConvActivation = "silu") -> None:
+        super().__init__(*(DepthwiseSeparable(dim, dim, act) for _ in range(depth)))
 
 
 def concat_shuffled(parts: Sequence[Tensor]) -> Tensor:
@@ -235,11 +254,12 @@ class LiteConvSSMBlock(nn.Module):
         scan_stride: int = 1,
         norm_layer: NormKind = "layernorm",
         delta_activation: DeltaActivation = "softplus",
+        conv_act: ConvActivation = "silu",
     ) -> None:
         super().__init__()
         if not use_ssm:
             self.norm, self.ssm = None, None
-            self.conv = ConvBranch(dim, conv_depth)
+            self.conv = ConvBranch(dim, conv_depth, conv_act)
             return
         if dim % 2:
             raise ValueError(f"block width must be even to split between the branches, got {dim}")
@@ -255,7 +275,7 @@ class LiteConvSSMBlock(nn.Module):
             scan_stride=scan_stride,
             delta_activation=delta_activation,
         )
-        self.conv = ConvBranch(half, conv_depth)
+        self.conv = ConvBranch(half, conv_depth, conv_act)
 
     def forward(self, x: Tensor) -> Tensor:
         if self.ssm is None:
@@ -270,11 +290,13 @@ class PatchEmbed(nn.Sequential):
     Overlapping patches keep the edges of small, far boxes that a 4x4 patchify would cut.
     """
 
-    def __init__(self, in_chans: int, dim: int, norm_layer: NormKind = "layernorm") -> None:
+    def __init__(
+        self, in_chans: int, dim: int, norm_layer: NormKind = "layernorm", act: ConvActivation = "silu"
+    ) -> None:
         super().__init__(
             nn.Conv2d(in_chans, dim // 2, 3, stride=2, padding=1, bias=False),
             nn.BatchNorm2d(dim // 2),
-            nn.SiLU(),
+            conv_activation(act),
             nn.Conv2d(dim // 2, dim, 3, stride=2, padding=1),
             map_norm(norm_layer, dim),
         )
@@ -324,14 +346,25 @@ class DetectionHead(nn.Module):
     the objectness logit, then the class logits.
     """
 
-    def __init__(self, in_dims: Sequence[int], num_classes: int, head_dim: int, tower_depth: int = 3) -> None:
+    def __init__(
+        self,
+        in_dims: Sequence[int],
+        num_classes: int,
+        head_dim: int,
+        tower_depth: int = 3,
+        conv: HeadConv = "separable",
+        act: ConvActivation = "silu",
+    ) -> None:
         super().__init__()
+        if conv not in ("separable", "dense"):
+            raise ValueError(f"unknown head conv {conv!r}; choose separable or dense")
         self.num_classes = num_classes
         self.stride = 8
+        block = DepthwiseSeparable if conv == "separable" else ConvBnAct
         # Lateral 1x1 convs for the stride-8/16/32 maps (stages 2-4).
         self.lateral = nn.ModuleList(nn.Conv2d(d, head_dim, 1, bias=False) for d in in_dims[1:])
-        self.fuse = nn.ModuleList(DepthwiseSeparable(head_dim, head_dim) for _ in in_dims[1:-1])
-        self.tower = nn.Sequential(*(DepthwiseSeparable(head_dim, head_dim) for _ in range(tower_depth)))
+        self.fuse = nn.ModuleList(block(head_dim, head_dim, act) for _ in in_dims[1:-1])
+        self.tower = nn.Sequential(*(block(head_dim, head_dim, act) for _ in range(tower_depth)))
         self.predict = nn.Conv2d(head_dim, 4 + 1 + num_classes, 1)
         nn.init.constant_(self.predict.bias[4], -4.0)  # few cells hold an object: start near p=0.02
 
@@ -383,6 +416,10 @@ class EdgeNavMamba(nn.Module):
     stays LayerNorm); ``delta_activation`` (softplus, as Mamba, or ELU + 1) maps
     the S6 step. Both cost less in onnxruntime; after 2 epochs ELU + 1 kept the strided student's
     accuracy and BatchNorm did not (README, "Ablations").
+
+    ``conv_act`` is the activation of the conv layers (stem, conv branches, head; the gate before
+    each scan stays SiLU), and ``head_conv`` the head's blocks: depthwise-separable, or dense 3x3
+    convs. ReLU and dense convs are what int8 speeds up in onnxruntime (README, "int8").
     """
 
     def __init__(
@@ -403,6 +440,8 @@ class EdgeNavMamba(nn.Module):
         scan_strides: Sequence[int] = (1, 1, 1, 1),
         norm_layer: NormKind = "layernorm",
         delta_activation: DeltaActivation = "softplus",
+        conv_act: ConvActivation = "silu",
+        head_conv: HeadConv = "separable",
     ) -> None:
         super().__init__()
         if len(dims) != 4 or len(depths) != 4 or len(scan_strides) != 4:
@@ -416,7 +455,7 @@ class EdgeNavMamba(nn.Module):
         self.num_classes = num_classes
         self.in_chans = in_chans
         self.dims = tuple(dims)
-        self.patch_embed = PatchEmbed(in_chans, dims[0], norm_layer)
+        self.patch_embed = PatchEmbed(in_chans, dims[0], norm_layer, conv_act)
         block_kwargs = dict(
             d_state=d_state,
             expand=expand,
@@ -426,6 +465,7 @@ class EdgeNavMamba(nn.Module):
             scan_chunk_size=scan_chunk_size,
             norm_layer=norm_layer,
             delta_activation=delta_activation,
+            conv_act=conv_act,
         )
         self.stages = nn.ModuleList(
             EdgeNavMambaStage(
@@ -438,7 +478,7 @@ class EdgeNavMamba(nn.Module):
             )
             for i in range(4)
         )
-        self.head = DetectionHead(dims, num_classes, head_dim, head_depth)
+        self.head = DetectionHead(dims, num_classes, head_dim, head_depth, head_conv, conv_act)
         self.feature_info = [dict(num_chs=d, reduction=4 * 2**i, module=f"stages.{i}") for i, d in enumerate(dims)]
 
     def set_scan_backend(self, backend: ScanBackend) -> None:

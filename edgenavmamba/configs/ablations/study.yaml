@@ -47,3 +47,9 @@ runs:
     configs: [student.yaml, ablations/student_strided_elu_seed2.yaml]
   - name: student_hybrid_seed2
     configs: [student.yaml, ablations/student_hybrid_seed2.yaml]
+  - name: student_hybrid_dense_head
+    configs: [student.yaml, ablations/student_hybrid_dense_head.yaml]
+  - name: student_hybrid_dense_head_seed1
+    configs: [student.yaml, ablations/student_hybrid_dense_head_seed1.yaml]
+  - name: student_hybrid_dense_head_seed2
+    configs: [student.yaml, ablations/student_hybrid_dense_head_seed2.yaml]
