@@ -218,8 +218,9 @@ def low_gain_nodes(
 
 
 def activations_after(model: str | os.PathLike, node_names: set[str], op_type: str = "Relu") -> list[str]:
-    """The ``op_type`` nodes fed only by one of ``node_names``. Quantizing a Relu after a quantized
-    Conv lets onnxruntime fold it into the int8 convolution (the output's range starts at 0)."""
+    """The ``op_type`` nodes whose input is the output of one of ``node_names``. Quantizing a Relu
+    after a quantized Conv lets onnxruntime fold it into the int8 convolution (the output's range
+    starts at 0)."""
     import onnx
 
     graph = onnx.load(str(model), load_external_data=False).graph

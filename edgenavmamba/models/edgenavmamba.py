@@ -540,6 +540,8 @@ default_cfgs = generate_default_cfgs(
         "edgenavmamba_student_unshared": _cfg(),
         "edgenavmamba_student_strided": _cfg(),
         "edgenavmamba_student_edge": _cfg(),
+        "edgenavmamba_student_hybrid": _cfg(),
+        "edgenavmamba_student_dense_head": _cfg(),
         "edgenavmamba_tiny": _cfg(),
     }
 )
@@ -549,6 +551,10 @@ _TEACHER = dict(dims=(64, 128, 256, 512), depths=(2, 2, 4, 2), head_dim=192)
 #: Per-stage scan strides of the strided student.
 STRIDED_SCANS = (2, 2, 2, 1)
 _EDGE = dict(scan_strides=STRIDED_SCANS, norm_layer="batchnorm", delta_activation="elu_plus_one")
+#: The hybrid student: strided ELU + 1 scans in stages 2-4, a conv-only stage 1.
+_HYBRID = dict(scan_strides=STRIDED_SCANS, delta_activation="elu_plus_one", use_ssm=(False, True, True, True))
+#: The dense-head student: the hybrid with ReLU and dense 3x3 head convs, for int8.
+_DENSE_HEAD = dict(**_HYBRID, conv_act="relu", head_conv="dense", head_dim=48)
 
 
 @register_model
@@ -590,6 +596,22 @@ def edgenavmamba_student_edge(pretrained: bool = False, **kwargs) -> EdgeNavMamb
     softplus, the cheapest graph in onnxruntime; less accurate after 2 epochs, from BatchNorm (README, "Ablations")."""
     args = {**_STUDENT, **_EDGE, **kwargs}
     return _create_edgenavmamba("edgenavmamba_student_edge", pretrained, **args)
+
+
+@register_model
+def edgenavmamba_student_hybrid(pretrained: bool = False, **kwargs) -> EdgeNavMamba:
+    """The strided student with ELU + 1 and stage 1 conv-only: the edge default
+    (``edgenavmamba/weights/edgenavmamba_student_hybrid.*``; README, "The edge student")."""
+    args = {**_STUDENT, **_HYBRID, **kwargs}
+    return _create_edgenavmamba("edgenavmamba_student_hybrid", pretrained, **args)
+
+
+@register_model
+def edgenavmamba_student_dense_head(pretrained: bool = False, **kwargs) -> EdgeNavMamba:
+    """The hybrid with ReLU and a dense 3x3 head at 48 channels: the student that int8 speeds up
+    (``edgenavmamba/weights/edgenavmamba_student_dense_head.*``; README, "The dense-head student")."""
+    args = {**_STUDENT, **_DENSE_HEAD, **kwargs}
+    return _create_edgenavmamba("edgenavmamba_student_dense_head", pretrained, **args)
 
 
 @register_model
