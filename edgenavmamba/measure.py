@@ -47,6 +47,10 @@ def round_robin(
 ) -> dict[str, dict[str, float]]:
     """Time every runner in turn, ``repeats`` rounds, so that the machine's noise falls on all alike.
 
+    The order rotates by one each round, so that every runner takes every place in the round
+    equally often: with a fixed order, a runner's time depended by 2-3% on which one ran before it
+    (two copies of one file, timed apart, differed that much).
+
     Per runner: wall-clock p50 / p90 / mean and mean CPU time of the process (all its threads) per
     call, in milliseconds.
     """
@@ -60,8 +64,10 @@ def round_robin(
         from tqdm import tqdm
 
         rounds = tqdm(rounds, desc="timing rounds", leave=False, disable=None)  # None: only on a terminal
-    for _ in rounds:
-        for key, fn in runners.items():
+    order = list(runners.items())
+    for index in rounds:
+        shift = index % len(order)
+        for key, fn in order[shift:] + order[:shift]:
             t0, c0 = time.perf_counter(), time.process_time()
             fn()
             wall[key].append((time.perf_counter() - t0) * 1e3)

@@ -295,7 +295,7 @@ def run_bench(
         "threads": threads,
         "repeats": repeats,
         "warmup": warmup,
-        "schedule": "blocks" if reader else "round_robin",
+        "schedule": "blocks" if reader else "round_robin_rotating",
         "intra_op_spinning": "off for threads > 1",
         "power": {"reader": reader.name, "idle_w": idle_w} if reader else None,
         "rows": rows,
