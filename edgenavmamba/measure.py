@@ -48,8 +48,7 @@ def round_robin(
     """Time every runner in turn, ``repeats`` rounds, so that the machine's noise falls on all alike.
 
     The order rotates by one each round, so that every runner takes every place in the round
-    equally often: with a fixed order, a runner's time depended by 2-3% on which one ran before it
-    (two copies of one file, timed apart, differed that much).
+    equally often and none always runs after the same one.
 
     Per runner: wall-clock p50 / p90 / mean and mean CPU time of the process (all its threads) per
     call, in milliseconds.
