@@ -2,11 +2,12 @@
 thresholds, timed side by side (round-robin, one thread).
 
     python benchmarks/int8_selection.py --model edgenavmamba/weights/edgenavmamba_student_dense_head.onnx \\
-        --calib-data data/shapes --min-macs 0 1000000 2000000 4000000 8000000 --repeats 300
+        --calib-data data/shapes --min-intensity 0 32 64 128 256 512 --repeats 500
 
-Writes benchmarks/results/int8_selection_bench.json: the ``edgenav bench`` rows, and per threshold
-the layers quantized and the Relus folded into them. The default threshold,
-``edgenavmamba.edge.quantize.MIN_INT8_INTENSITY``, comes from this run.
+Writes benchmarks/results/int8_selection_bench.json: the ``edgenav bench`` rows, the model's runs of
+int8-able layers (:func:`edgenavmamba.edge.quantize.int8_runs`), and per threshold the layers
+quantized and the Relus folded into them. The default threshold,
+``edgenavmamba.edge.quantize.MIN_INT8_INTENSITY``, comes from this run; on another CPU, run it there.
 """
 
 from __future__ import annotations

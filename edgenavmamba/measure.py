@@ -53,6 +53,8 @@ def round_robin(
     Per runner: wall-clock p50 / p90 / mean and mean CPU time of the process (all its threads) per
     call, in milliseconds.
     """
+    if not runners:
+        return {}
     for fn in runners.values():
         for _ in range(warmup):
             fn()

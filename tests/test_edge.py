@@ -30,7 +30,6 @@ from edgenavmamba.edge.quantize import (
     low_gain_nodes,
     quantize_int8,
     unfused_quantized_nodes,
-    weighted_nodes,
 )
 
 SIZE = 64  # detector input
@@ -235,7 +234,9 @@ def test_int8_from_a_checkpoint_is_a_qdq_model_that_runs(edge, tmp_path: Path) -
     assert EdgePipeline(out, edge.policy).run(edge.frames, max_frames=2).frames == 2
 
 
-def test_int8_runs_group_the_layers_that_pass_int8_values(tmp_path: Path) -> None:
+@pytest.fixture(scope="module")
+def dense_relu_tiny(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A tiny detector with ReLU and a dense 3x3 head of two layers, exported to ONNX (no card)."""
     import torch
 
     from edgenavmamba.export import export_onnx
@@ -243,7 +244,11 @@ def test_int8_runs_group_the_layers_that_pass_int8_values(tmp_path: Path) -> Non
 
     torch.manual_seed(0)
     model = create_detector("edgenavmamba_tiny", conv_act="relu", head_conv="dense", head_dim=16, head_depth=2)
-    fp32 = export_onnx(model, tmp_path / "relu.onnx", (SIZE, SIZE)).path
+    return export_onnx(model, tmp_path_factory.mktemp("dense") / "relu.onnx", (SIZE, SIZE)).path
+
+
+def test_int8_runs_group_the_layers_that_pass_int8_values(dense_relu_tiny: Path) -> None:
+    fp32 = dense_relu_tiny
     runs = int8_runs(fp32)
     graph = onnx.load(str(fp32)).graph
     weights = {t.name: list(t.dims) for t in graph.initializer}
@@ -253,33 +258,38 @@ def test_int8_runs_group_the_layers_that_pass_int8_values(tmp_path: Path) -> Non
     # The RGB stem's 3x3x3 sums are too short, and depthwise convs stay float.
     convs = [layers[n] for n in in_runs if n in layers]
     assert convs and not [w for w in convs if w[1:] == [3, 3, 3] or w[1] == 1]
-    # The dense head's two 3x3 convs (16 x 16 x 3 x 3 = 144 products) hand int8 values on through a folded Relu.
+    # The dense head's 3x3 convs (16 x 16 x 3 x 3 = 144 products per output) hand int8 values on
+    # through folded Relus: one run, whose only boundary is its input and its last output.
     tower = max(runs, key=lambda run: len(run.layers))
-    assert len(tower.layers) >= 2 and all(layers[n] == [16, 16, 3, 3] for n in tower.layers[-2:])
-    assert tower.boundary_values > 0 and tower.intensity == tower.macs / tower.boundary_values
+    dense = [n for n in tower.layers if layers.get(n) == [16, 16, 3, 3]]
+    assert len(dense) >= 2
+    maps = {v.name: [d.dim_value for d in v.type.tensor_type.shape.dim] for v in
+            onnx.shape_inference.infer_shapes(onnx.load(str(fp32))).graph.value_info}  # fmt: skip
+    one_map = int(np.prod(maps[next(n.output[0] for n in graph.node if n.name == dense[0])]))
+    assert tower.boundary_values == 2 * one_map  # in and out; the values passed inside are free
     assert runs == sorted(runs, key=lambda run: -run.intensity)
+    # Everything outside the chosen runs stays float, the MatMuls with the weight on the left too.
+    weight_on_left = [n.name for n in graph.node if n.op_type == "MatMul" and n.input[0] in weights]
     everything = low_gain_nodes(fp32, QUANTIZED_OP_TYPES, float("inf"))
+    assert weight_on_left and set(weight_on_left) <= set(everything)
     assert set(in_runs) <= set(everything) and low_gain_nodes(fp32, QUANTIZED_OP_TYPES, 0) == []
-    assert set(tower.layers).isdisjoint(low_gain_nodes(fp32, QUANTIZED_OP_TYPES, tower.intensity))
+    chosen = low_gain_nodes(fp32, QUANTIZED_OP_TYPES, tower.intensity)
+    assert set(tower.layers).isdisjoint(chosen) and set(weight_on_left) <= set(chosen)
 
 
-def test_int8_folds_the_relu_after_a_quantized_conv(edge, tmp_path: Path) -> None:
-    import torch
-
-    from edgenavmamba.export import export_onnx
-    from edgenavmamba.models import create_detector
-
-    torch.manual_seed(0)
-    fp32 = export_onnx(create_detector("edgenavmamba_tiny", conv_act="relu"), tmp_path / "relu.onnx", (SIZE, SIZE)).path
-    relus = activations_after(fp32, set(weighted_nodes(onnx.load(str(fp32)).graph, QUANTIZED_OP_TYPES)))
-    assert relus  # conv -> BN (folded) -> ReLU in the stem, the conv branches and the head
+def test_int8_folds_only_the_relus_after_its_quantized_layers(dense_relu_tiny: Path, edge, tmp_path: Path) -> None:
+    fp32 = dense_relu_tiny
+    tower = max(int8_runs(fp32), key=lambda run: len(run.layers))
+    folded = activations_after(fp32, set(tower.layers))
+    assert folded  # conv -> BN (folded by the export) -> lone ReLU
     with pytest.warns(MissingModelCardWarning):
-        out = quantize_int8(fp32, tmp_path / "relu_int8.onnx", edge.yolo, min_intensity=0)
+        out = quantize_int8(fp32, tmp_path / "relu_int8.onnx", edge.yolo, min_intensity=tower.intensity)
     card = json.loads(out.with_name(out.name + ".json").read_text())["quantization"]
-    assert card["relus_folded"] > 0 and card["min_intensity"] == 0 and card["min_reduction"] == 0
-    # A folded Relu is gone from the graph: its int8 conv's output range starts at 0.
-    count = [sum(n.op_type == "Relu" for n in onnx.load(str(p)).graph.node) for p in (fp32, out)]
-    assert count[1] < count[0]
+    assert card["nodes_quantized"] == len(tower.layers) and card["min_intensity"] == tower.intensity
+    # A folded Relu is gone from the graph (its int8 conv's output range starts at 0); the others stay.
+    before = {n.name for n in onnx.load(str(fp32)).graph.node if n.op_type == "Relu"}
+    after = sum(n.op_type == "Relu" for n in onnx.load(str(out)).graph.node)
+    assert card["relus_folded"] == len(folded) == len(before) - after
     assert unfused_quantized_nodes(out) == []
 
 

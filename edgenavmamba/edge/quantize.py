@@ -91,8 +91,9 @@ QUANTIZED_OP_TYPES = ("Conv", "MatMul", "Gemm")
 #: A run of int8 layers is quantized only if it does at least this many multiply-accumulates per
 #: value it quantizes on the way in or dequantizes on the way out: below that, the int8 kernels
 #: save less than those passes and the layout changes around them cost. From a sweep on the x86
-#: CPU this was built on (benchmarks/int8_selection.py): 64 to 512 were as fast there, and the
-#: highest quantizes the fewest layers; on another CPU, run the sweep there.
+#: CPU this was built on (benchmarks/int8_selection.py): 64 to 512 were as fast there, and 256 is
+#: the lowest of them that quantizes only the dense-head student's head; on another CPU, run the
+#: sweep there.
 MIN_INT8_INTENSITY = 256
 #: Layers whose outputs each sum fewer products than this (input channels x kernel area) stay
 #: float: onnxruntime's int8 kernels lose to its float ones on short sums, such as the RGB stem's 27.
@@ -143,7 +144,7 @@ def int8_runs(model: str | os.PathLike, op_types: tuple[str, ...] = QUANTIZED_OP
     A layer can be int8 if it has a constant weight, is not depthwise and sums at least
     :data:`MIN_QUANTIZED_REDUCTION` products per output. Two such layers are in one run when one
     feeds the other directly or through a Relu (which the int8 kernel folds in). Shapes come from
-    ONNX shape inference; a layer with an unknown output shape counts 0 MACs.
+    ONNX shape inference; a run with a shape it cannot infer counts 0 MACs, so it stays float.
     """
     import onnx
 
@@ -153,9 +154,9 @@ def int8_runs(model: str | os.PathLike, op_types: tuple[str, ...] = QUANTIZED_OP
         for v in (*graph.value_info, *graph.output, *graph.input)
     }
 
-    def size(value: str) -> int:
+    def size(value: str) -> int | None:
         shape = dims.get(value)
-        return int(np.prod(shape)) if shape and all(shape) else 0
+        return int(np.prod(shape)) if shape and all(shape) else None
 
     consumers: dict[str, list] = {}
     for node in graph.node:
@@ -167,15 +168,15 @@ def int8_runs(model: str | os.PathLike, op_types: tuple[str, ...] = QUANTIZED_OP
     for name, weight in weighted_nodes(graph, op_types).items():
         node = nodes[name]
         is_conv = node.op_type == "Conv"
-        reduction = int(np.prod(weight[1:])) if is_conv else weight[0]
+        transposed = node.op_type == "Gemm" and any(a.name == "transB" and a.i for a in node.attribute)
+        reduction = int(np.prod(weight[1:])) if is_conv else weight[1] if transposed else weight[0]
         if (is_conv and _groups(node) > 1) or reduction < MIN_QUANTIZED_REDUCTION:
             continue
         out = dims.get(node.output[0], [])
         per_output = int(np.prod(out[2:] if is_conv else out[:-1])) if out and all(out) else 0
         macs[name] = int(np.prod(weight)) * per_output
-        after = consumers.get(node.output[0], [])
-        relu = len(after) == 1 and after[0].op_type == "Relu" and node.output[0] not in graph_outputs
-        hands_on[name] = after[0].output[0] if relu else node.output[0]
+        relu = _lone_relu(node, consumers, graph_outputs)
+        hands_on[name] = relu.output[0] if relu is not None else node.output[0]
     layer_of = {value: name for name, value in hands_on.items()}
     run_of = {name: name for name in macs}  # union-find over "feeds"
 
@@ -198,34 +199,51 @@ def int8_runs(model: str | os.PathLike, op_types: tuple[str, ...] = QUANTIZED_OP
         passed = {hands_on[n] for n in layers}
         entering = {nodes[n].input[0] for n in layers} - passed
         leaving = {v for v in passed if v in graph_outputs or any(c.name not in inside for c in consumers.get(v, []))}
-        boundary = sum(size(v) for v in entering | leaving)
-        runs.append(Int8Run(tuple(sorted(layers)), sum(macs[n] for n in layers), boundary))
+        sizes = [size(v) for v in entering | leaving]
+        known = None not in sizes and all(macs[n] for n in layers)
+        boundary = sum(sizes) if known else 0
+        runs.append(Int8Run(tuple(sorted(layers)), sum(macs[n] for n in layers) if known else 0, boundary))
     return sorted(runs, key=lambda run: -run.intensity)
 
 
 def low_gain_nodes(
     model: str | os.PathLike, op_types: tuple[str, ...], min_intensity: float = MIN_INT8_INTENSITY
 ) -> list[str]:
-    """Names of the ``op_types`` layers outside every run of at least ``min_intensity`` MACs per
-    boundary value (:func:`int8_runs`): int8 would not speed them up. 0 keeps none back."""
+    """Names of the ``op_types`` nodes outside every run of at least ``min_intensity`` MACs per
+    boundary value (:func:`int8_runs`), weightless ones and those with the weight on the left
+    included: int8 would not speed them up. 0 keeps none back."""
     import onnx
 
     if min_intensity == 0:
         return []
     kept = {name for run in int8_runs(model, op_types) if run.intensity >= min_intensity for name in run.layers}
     graph = onnx.load(str(model), load_external_data=False).graph
-    return sorted(set(weighted_nodes(graph, op_types)) - kept)
+    return sorted({n.name for n in graph.node if n.op_type in op_types} - kept)
 
 
-def activations_after(model: str | os.PathLike, node_names: set[str], op_type: str = "Relu") -> list[str]:
-    """The ``op_type`` nodes whose input is the output of one of ``node_names``. Quantizing a Relu
-    after a quantized Conv lets onnxruntime fold it into the int8 convolution (the output's range
-    starts at 0)."""
+def _lone_relu(node, consumers: dict[str, list], graph_outputs: set[str]):
+    """The Relu that is the only consumer of ``node``'s output (not a graph output), or None:
+    only such a Relu folds into an int8 kernel."""
+    after = consumers.get(node.output[0], [])
+    if len(after) == 1 and after[0].op_type == "Relu" and node.output[0] not in graph_outputs:
+        return after[0]
+    return None
+
+
+def activations_after(model: str | os.PathLike, node_names: set[str]) -> list[str]:
+    """The Relus that are the only consumer of one of ``node_names``. Quantizing such a Relu after
+    a quantized Conv lets onnxruntime fold it into the int8 convolution (the output's range starts
+    at 0); every other Relu stays float."""
     import onnx
 
     graph = onnx.load(str(model), load_external_data=False).graph
-    producer = {out: node.name for node in graph.node for out in node.output}
-    return [n.name for n in graph.node if n.op_type == op_type and producer.get(n.input[0]) in node_names]
+    consumers: dict[str, list] = {}
+    for node in graph.node:
+        for value in node.input:
+            consumers.setdefault(value, []).append(node)
+    outputs = {v.name for v in graph.output}
+    lone = (_lone_relu(n, consumers, outputs) for n in graph.node if n.name in node_names)
+    return [relu.name for relu in lone if relu is not None]
 
 
 #: Quantize, drop the nodes onnxruntime left unfused, quantize again: at most this many times.
@@ -334,9 +352,10 @@ def quantize_int8(
             source, pre_processed = pre, True
         except Exception:  # symbolic shape inference cannot handle every graph; quantize the original then
             source, pre_processed = model, False
-        candidates = set(weighted_nodes(onnx.load(str(source), load_external_data=False).graph, op_types))
+        source_graph = onnx.load(str(source), load_external_data=False).graph
+        candidates = {n.name for n in source_graph.node if n.op_type in op_types}
+        relus = {n.name for n in source_graph.node if n.op_type == "Relu"}
         kept_float = sorted(set(depthwise_convs(source) + low_gain_nodes(source, op_types, min_intensity)))
-        relus = set(activations_after(source, candidates))
         for _ in range(MAX_FUSION_PASSES):
             folded = set(activations_after(source, candidates - set(kept_float)))
             with contextlib.redirect_stdout(io.StringIO()):
@@ -357,7 +376,9 @@ def quantize_int8(
                 break
             kept_float = sorted(set(kept_float + unfused))
         quiet.setLevel(level)
-        num_quantized = len(quantized_nodes(onnx.load(str(tmp)).graph, op_types))
+        quantized_graph = onnx.load(str(tmp)).graph
+        num_quantized = len(quantized_nodes(quantized_graph, op_types))
+        relus_folded = len(relus) - sum(n.op_type == "Relu" for n in quantized_graph.node)
         if num_quantized == 0:
             hint = (
                 "lower --int8-min-intensity (0 quantizes every layer that fuses)" if min_intensity else "keep it float"
@@ -398,7 +419,7 @@ def quantize_int8(
             "depthwise_convs_kept_float": True,
             "min_intensity": min_intensity,
             "min_reduction": MIN_QUANTIZED_REDUCTION if min_intensity else 0,
-            "relus_folded": len(folded),
+            "relus_folded": relus_folded,
             "nodes_quantized": num_quantized,
             "nodes_kept_float": len(kept_float),
             "pre_processed": pre_processed,
