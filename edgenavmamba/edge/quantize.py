@@ -158,10 +158,7 @@ def int8_runs(model: str | os.PathLike, op_types: tuple[str, ...] = QUANTIZED_OP
         shape = dims.get(value)
         return int(np.prod(shape)) if shape and all(shape) else None
 
-    consumers: dict[str, list] = {}
-    for node in graph.node:
-        for value in node.input:
-            consumers.setdefault(value, []).append(node)
+    consumers = _consumers(graph)
     graph_outputs = {v.name for v in graph.output}
     nodes = {n.name: n for n in graph.node}
     macs, hands_on = {}, {}  # per layer: its MACs, and the value it passes on (after a lone Relu)
@@ -221,6 +218,15 @@ def low_gain_nodes(
     return sorted({n.name for n in graph.node if n.op_type in op_types} - kept)
 
 
+def _consumers(graph) -> dict[str, list]:
+    """The nodes that read each value of an ``onnx.GraphProto``."""
+    consumers: dict[str, list] = {}
+    for node in graph.node:
+        for value in node.input:
+            consumers.setdefault(value, []).append(node)
+    return consumers
+
+
 def _lone_relu(node, consumers: dict[str, list], graph_outputs: set[str]):
     """The Relu that is the only consumer of ``node``'s output (not a graph output), or None:
     only such a Relu folds into an int8 kernel."""
@@ -237,10 +243,7 @@ def activations_after(model: str | os.PathLike, node_names: set[str]) -> list[st
     import onnx
 
     graph = onnx.load(str(model), load_external_data=False).graph
-    consumers: dict[str, list] = {}
-    for node in graph.node:
-        for value in node.input:
-            consumers.setdefault(value, []).append(node)
+    consumers = _consumers(graph)
     outputs = {v.name for v in graph.output}
     lone = (_lone_relu(n, consumers, outputs) for n in graph.node if n.name in node_names)
     return [relu.name for relu in lone if relu is not None]
@@ -253,10 +256,7 @@ MAX_FUSION_PASSES = 4
 def quantized_nodes(graph, op_types: tuple[str, ...] = QUANTIZED_OP_TYPES) -> dict[str, str]:
     """The ``op_types`` nodes of a QDQ ``onnx.GraphProto`` with a dequantized weight, keyed by the
     output a fused int8 kernel would produce (the QuantizeLinear after it, if it has one)."""
-    consumers: dict[str, list] = {}
-    for node in graph.node:
-        for name in node.input:
-            consumers.setdefault(name, []).append(node)
+    consumers = _consumers(graph)
     weights = {t.name for t in graph.initializer}
     dequantized_weights = {n.output[0] for n in graph.node if n.op_type == "DequantizeLinear" and n.input[0] in weights}
     found = {}
