@@ -11,7 +11,8 @@ every finished run the same way:
 * goal-navigation success with that detector in the loop: the same policy, the same episode seeds.
 
 Measurements are cached beside each run (``study_result.json``, keyed by the checkpoint), so a
-re-run only measures what changed. The table goes to ``benchmarks/results/ablations.json``.
+re-run only measures what changed. The table goes to ``runs/ablate/ablations.json`` (the project's
+``benchmarks/results/ablations.json`` only when ``--out`` names it).
 """
 
 from __future__ import annotations
@@ -22,20 +23,30 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 from edgenavmamba.errors import EdgeNavError
 from edgenavmamba.strict_yaml import build_dataclass, load_yaml_file
 
-STUDY_KEYS = ("name", "configs", "args")
+STUDY_KEYS = ("name", "configs", "args", "overrides", "without_callbacks", "seeds", "max_epochs")
 
 
 @dataclass
 class StudyRun:
-    """One ``edgenav fit``: its name (also its folder, ``runs/NAME``), configs and extra arguments."""
+    """One ``edgenav fit``: its name (also its folder, ``runs/NAME``), configs and what it changes.
+
+    ``overrides`` maps config keys to values (``{"model.init_args.lr": 1.0e-4}``); ``args`` are
+    extra command-line arguments. The runner writes the loggers' names and the checkpoint and
+    export folders itself (``runs/NAME/run.yaml``), so a run never types its own paths. ``seeds``
+    repeats the run once per seed, as ``NAME_seedK`` (seed 0 keeps the bare name).
+    """
 
     name: str
     configs: list[str]
     args: list[str] = field(default_factory=list)
+    overrides: dict[str, Any] = field(default_factory=dict)
+    without_callbacks: list[str] = field(default_factory=list)  # class names, e.g. [EMAWeightAveraging]
+    seeds: list[int] = field(default_factory=list)
     max_epochs: int | None = None  # default: the study's
 
 
@@ -57,6 +68,8 @@ class StudyConfig:
     precision: str = "32-true"
     image_size: int = 224
     latency_repeats: int = 50
+    split: str = "val"  # the split every row is scored on; a recipe study reports on "test"
+    navigate: bool = True  # measure goal-navigation success with each detector in the loop
     navigation: NavigationEval = field(default_factory=NavigationEval)
     runs: list[StudyRun] = field(default_factory=list)
 
@@ -72,11 +85,23 @@ def load_study(path: str | Path) -> tuple[StudyConfig, Path]:
         where = f"{path}: runs[{index}]"
         if not isinstance(run, dict) or "name" not in run or "configs" not in run:
             raise EdgeNavError(f"{where}: each run needs a name and a list of configs")
-        study.runs.append(build_dataclass(StudyRun, run, where))
+        study.runs.extend(expand_seeds(build_dataclass(StudyRun, run, where)))
     names = [r.name for r in study.runs]
     if len(set(names)) != len(names):
         raise EdgeNavError(f"{path}: run names must be unique, got {names}")
     return study, path
+
+
+def expand_seeds(run: StudyRun) -> list[StudyRun]:
+    """One run per seed (``NAME``, ``NAME_seed1``, ...), each seeding the trainer and the loader."""
+    if not run.seeds:
+        return [run]
+    runs = []
+    for seed in run.seeds:
+        name = run.name if seed == 0 else f"{run.name}_seed{seed}"
+        overrides = {**run.overrides, "seed_everything": seed, "data.init_args.seed": seed}
+        runs.append(StudyRun(name, run.configs, run.args, overrides, run.without_callbacks, [], run.max_epochs))
+    return runs
 
 
 # --------------------------------------------------------------------------------------------
@@ -85,16 +110,58 @@ def load_study(path: str | Path) -> tuple[StudyConfig, Path]:
 RUNS = Path("runs")  # where the shipped configs' loggers and checkpoints write
 
 
+def run_overlay(run: StudyRun) -> dict:
+    """The run's loggers and callbacks, from its configs, with every name and folder made its own:
+    loggers write to ``runs/NAME``, and a callback's ``dirpath`` ``runs/X/sub`` becomes
+    ``runs/NAME/sub``. Callbacks named in ``without_callbacks`` are left out."""
+    from edgenavmamba.cli import resolve_config
+
+    trainer: dict[str, Any] = {}
+    for config in run.configs:
+        values, _ = load_yaml_file(resolve_config(config))
+        for key in ("logger", "callbacks"):
+            if key in (values.get("trainer") or {}):
+                trainer[key] = values["trainer"][key]
+    if run.without_callbacks:
+        callbacks = trainer.get("callbacks") or []
+        names = {str(c.get("class_path", "")).rsplit(".", 1)[-1] for c in callbacks if isinstance(c, dict)}
+        missing = sorted(set(run.without_callbacks) - names)
+        if missing:
+            raise EdgeNavError(f"{run.name}: without_callbacks {missing} are not among its callbacks {sorted(names)}")
+        trainer["callbacks"] = [
+            c for c in callbacks if str(c.get("class_path", "")).rsplit(".", 1)[-1] not in run.without_callbacks
+        ]
+    folder = RUNS / run.name
+    for entry in (trainer.get("logger") or []) + (trainer.get("callbacks") or []):
+        init_args = entry.setdefault("init_args", {}) if isinstance(entry, dict) else {}
+        if "save_dir" in init_args or "name" in init_args:
+            init_args.update(save_dir=str(RUNS), name=run.name)
+        if init_args.get("dirpath"):
+            init_args["dirpath"] = str(folder / Path(init_args["dirpath"]).name)
+    return {"trainer": trainer} if trainer else {}
+
+
+def override_arguments(overrides: dict[str, Any]) -> list[str]:
+    """``--key value`` pairs; lists and mappings as JSON, booleans as true / false."""
+    args = []
+    for key, value in overrides.items():
+        text = value if isinstance(value, str) else json.dumps(value)
+        args += [f"--{key}", text]
+    return args
+
+
 def run_dir(study: StudyConfig, run: StudyRun) -> Path:
     return RUNS / run.name
 
 
 def _load_checkpoint(path: Path) -> dict:
-    import torch
+    from edgenavmamba.training.module import CheckpointError, load_checkpoint_file
 
     try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
+        state = load_checkpoint_file(path)
         int(state["epoch"])
+    except CheckpointError:  # it holds pickled objects: refused, never unpickled
+        raise
     except Exception as error:  # a corrupt file fails in many ways inside torch.load
         raise EdgeNavError(f"{path}: not a readable Lightning checkpoint ({type(error).__name__}); delete it "
                            "to train that run again") from error  # fmt: skip
@@ -114,11 +181,19 @@ def max_epochs(study: StudyConfig, run: StudyRun) -> int:
 
 def fit_arguments(study: StudyConfig, run: StudyRun) -> list[str]:
     """The ``edgenav fit`` arguments of one run, resuming from its ``last.ckpt`` if there is one."""
+    import yaml
+
     args = ["fit"]
     for config in run.configs:
         args += ["--config", config]
+    overlay = run_overlay(run)
+    if overlay:
+        path = run_dir(study, run) / "run.yaml"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text("# Written by edgenav ablate: this run's names and folders.\n" + yaml.safe_dump(overlay))
+        args += ["--config", str(path)]
     args += ["--trainer.max_epochs", str(max_epochs(study, run)), "--trainer.precision", study.precision]
-    args += ["--data.init_args.data", study.data, *run.args]
+    args += ["--data.init_args.data", study.data, *override_arguments(run.overrides), *run.args]
     last = run_dir(study, run) / "checkpoints" / "last.ckpt"
     if last.is_file():
         args += ["--ckpt_path", str(last)]
@@ -184,7 +259,8 @@ def measure_run(study: StudyConfig, run: StudyRun) -> dict:
     best = folder / "checkpoints" / "best.ckpt"
     key = {"checkpoint": str(best), **_file_identity(best), "data": study.data}
     episodes = {k: v for k, v in asdict(study.navigation).items() if k != "workers"}
-    key.update(image_size=image_size, latency_repeats=study.latency_repeats, navigation=episodes)
+    key.update(image_size=image_size, latency_repeats=study.latency_repeats, split=study.split)
+    key.update(navigation=episodes if study.navigate else None)
     policy = navigation_policy(study.navigation)
     nav_key = {"policy": str(policy), **_file_identity(policy)}
     cache = folder / "study_result.json"
@@ -194,7 +270,9 @@ def measure_run(study: StudyConfig, run: StudyRun) -> dict:
         cached = {}
     if cached.get("key") == key:
         row = cached["row"]
-        if cached.get("navigation_key") != nav_key:  # a new policy: only navigation is measured again
+        if (
+            study.navigate and cached.get("navigation_key") != nav_key
+        ):  # a new policy: only navigation is measured again
             onnx_path = folder / "study" / f"{row['variant']}.onnx"
             if not onnx_path.exists():
                 export_checkpoint(best, onnx_path, "onnx", image_size)
@@ -207,12 +285,13 @@ def measure_run(study: StudyConfig, run: StudyRun) -> dict:
     profile = profile_model(module.model, variant, (image_size, image_size))
     onnx_path = folder / "study" / f"{variant}.onnx"
     export_checkpoint(best, onnx_path, "onnx", image_size)
-    accuracy = evaluate(best, study.data, image_size)
+    accuracy = evaluate(best, study.data, image_size, split=study.split)
     checkpoint = _load_checkpoint(best)
     row = {
         "name": run.name,
         "configs": run.configs,
         "args": run.args,
+        "overrides": run.overrides,
         "variant": variant,
         "model_kwargs": module.hparams.model_kwargs or {},
         "params": profile.params,
@@ -221,11 +300,13 @@ def measure_run(study: StudyConfig, run: StudyRun) -> dict:
         "macs_with_scan": profile.macs_with_scan,
         "map50": accuracy["map50"],
         "map50_95": accuracy["map50_95"],
+        "split": study.split,
         "per_class": accuracy["per_class"],
+        "recall_by_side": accuracy["recall_by_side"],
         "epochs": epochs_done(folder / "checkpoints" / "last.ckpt"),
         "best_epoch": int(checkpoint["epoch"]) + 1,
         "train_seconds": training_time(folder),
-        "navigation": navigation_success(study.navigation, onnx_path, image_size),
+        "navigation": navigation_success(study.navigation, onnx_path, image_size) if study.navigate else None,
     }
     write_json_atomic(cache, {"key": key, "navigation_key": nav_key, "row": row})
     return row
@@ -249,7 +330,10 @@ def navigation_success(nav: NavigationEval, detector: Path, image_size: int) -> 
     policy = navigation_policy(nav)
     setup = EpisodeSetup(str(policy), nav.scenario, f"onnx:{detector}", image_size)
     result = run_episodes_parallel(setup, nav.episodes, nav.seed, nav.workers, progress=False)
-    return {"scenario": nav.scenario, "policy": str(policy), **result}
+    from edgenavmamba.measure import repo_relative
+
+    # The shipped policy is an absolute path into the package: recorded relative to the checkout.
+    return {"scenario": nav.scenario, "policy": repo_relative(str(policy)), **result}
 
 
 # --------------------------------------------------------------------------------------------
@@ -260,14 +344,14 @@ def run_study(
     only: list[str] | None = None,
     train: bool = True,
     nav_episodes: int | None = None,
-    out: str | Path = "benchmarks/results/ablations.json",
-    plot: str | Path | None = "docs/ablations.png",
+    out: str | Path = "runs/ablate/ablations.json",
+    plot: str | Path | None = "runs/ablate/ablations.png",
 ) -> Path:
     """Train what is unfinished, measure every finished run, write the table (and the plot).
 
     With ``only``, the other runs' rows of an existing table at ``out`` are kept.
     """
-    from edgenavmamba.measure import write_results
+    from edgenavmamba.measure import repo_relative, write_results
 
     study, path = load_study(config)
     if nav_episodes is not None:
@@ -298,7 +382,7 @@ def run_study(
     time_side_by_side(study, rows)
     payload = {
         "benchmark": "ablations",
-        "study": str(path),
+        "study": repo_relative(str(path)),  # a shipped study resolves to this checkout's absolute path
         "data": study.data,
         "max_epochs": {run.name: max_epochs(study, run) for run in study.runs},
         "precision": study.precision,
@@ -360,7 +444,7 @@ def plot_accuracy_latency(rows: list[dict], out: Path) -> Path:
     for handle in legend.legend_handles:
         handle.set_sizes([30])
     axes.set_xlabel("onnxruntime latency, 1 thread, p50 (ms)")
-    axes.set_ylabel("val mAP@0.5:0.95")
+    axes.set_ylabel(f"{rows[0].get('split', 'val')} mAP@0.5:0.95")
     axes.set_title("Ablations: accuracy against latency (marker area ~ params)")
     axes.grid(alpha=0.3)
     figure.tight_layout()

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from edgenavmamba import __version__
 from edgenavmamba.errors import EdgeNavError
-from edgenavmamba.weights import STUDENT_ONNX, policy_zip
+from edgenavmamba.weights import DEFAULT_DETECTOR, policy_zip
 
 LIGHTNING_COMMANDS = {
     "fit": "train a detector (LightningCLI; --config FILE, see configs/)",
@@ -27,8 +27,9 @@ LIGHTNING_COMMANDS = {
 
 
 CONFIG_DIR = Path(__file__).parent / "configs"
-# The trained student that ships with the package (see edgenavmamba/weights/README.md).
-SHIPPED_DETECTOR = STUDENT_ONNX
+# The default detector of run, navigate, evaluate and predict: the shipped hybrid student
+# (see edgenavmamba/weights/README.md).
+DETECTOR_HELP = f"the shipped hybrid student, {DEFAULT_DETECTOR.relative_to(DEFAULT_DETECTOR.parents[2]).as_posix()}"
 
 
 def _int_at_least(minimum: int, text: str) -> int:
@@ -158,7 +159,10 @@ def _add_dataset_args(parser: argparse.ArgumentParser) -> None:
     gen.add_argument("--image-size", type=int, default=defaults.image_size)
     gen.add_argument("--seed", type=int, default=defaults.seed)
     gen.add_argument("--workers", type=int, default=1, help="render processes, one env each")
-    gen.add_argument("--val-fraction", type=float, default=defaults.val_fraction)
+    gen.add_argument("--val-fraction", type=float, default=defaults.val_fraction, help="for model selection")
+    gen.add_argument(
+        "--test-fraction", type=float, default=defaults.test_fraction, help="held out: reported, never trained on"
+    )
     gen.add_argument("--no-domain-rand", action="store_true", help="fixed lighting, textures and camera")
     gen.add_argument(
         "--min-visible-pixels",
@@ -192,13 +196,15 @@ def _run_dataset(args: argparse.Namespace) -> int:
             image_size=args.image_size,
             seed=args.seed,
             val_fraction=args.val_fraction,
+            test_fraction=args.test_fraction,
             domain_rand=not args.no_domain_rand,
             min_visible_pixels=args.min_visible_pixels,
             min_visible_side=args.min_visible_side,
         )
         summary = generate_dataset(args.out, config, workers=args.workers, overwrite=args.overwrite)
+        counts = " + ".join(f"{n} {split}" for split, n in summary["images"].items())
         print(
-            f"wrote {summary['images']['train']} train + {summary['images']['val']} val images to {args.out} "
+            f"wrote {counts} images to {args.out} "
             f"in {summary['wall_time_s']:.1f} s ({summary['images_per_s']:.1f} images/s)"
         )
         return 0
@@ -221,8 +227,8 @@ def _run_dataset(args: argparse.Namespace) -> int:
 def _add_evaluate_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--weights",
-        default=str(SHIPPED_DETECTOR),
-        help="a .ckpt from edgenav fit, or an exported .onnx (default: the shipped student)",
+        default=str(DEFAULT_DETECTOR),
+        help=f"a .ckpt from edgenav fit, or an exported .onnx (default: {DETECTOR_HELP})",
     )
     parser.add_argument("--data", required=True, help="YOLO dataset folder or data.yaml (its val split is used)")
     parser.add_argument("--image-size", type=int, default=None, help="default: the ONNX input's, or 224")
@@ -321,7 +327,7 @@ def _run_export_int8(args: argparse.Namespace, weights: Path) -> int:
 # run, bench (the edge runtime: no torch)
 # --------------------------------------------------------------------------------------------
 def _add_run_args(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--detector", default=None, help="detector .onnx (default: the shipped hybrid student)")
+    parser.add_argument("--detector", default=None, help=f"detector .onnx (default: {DETECTOR_HELP})")
     parser.add_argument("--policy", default=None, help="policy .onnx (default: the shipped ppo_three_boxes.onnx)")
     parser.add_argument("--source", required=True, help="an image, a folder of images, a video, or a camera index")
     parser.add_argument("--goal", default="red", help="goal class, by name or index (default red)")
@@ -372,7 +378,12 @@ def _add_bench_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--warmup", type=int, default=5)
     parser.add_argument("--power", choices=["jetson", "rpi5"], default=None, help="read power on this device")
     parser.add_argument("--min-block-s", type=float, default=5.0, help="--power: seconds per model at least")
-    parser.add_argument("--out", default="benchmarks/results/edge_bench.json", help="result file (JSON)")
+    # Under runs/: the project's own results are written only when --out names them.
+    parser.add_argument(
+        "--out",
+        default="runs/bench/edge_bench.json",
+        help="result file, JSON (default %(default)s; the project's: benchmarks/results/edge_bench.json)",
+    )
     parser.add_argument("--json", action="store_true", help="print the result JSON instead of a table")
 
 
@@ -414,8 +425,16 @@ def _add_ablate_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--nav-episodes", type=positive_int, default=None, help="override the study's navigation episodes"
     )
-    parser.add_argument("--out", default="benchmarks/results/ablations.json")
-    parser.add_argument("--plot", default="docs/ablations.png", help="accuracy-latency plot ('' for none)")
+    parser.add_argument(
+        "--out",
+        default="runs/ablate/ablations.json",
+        help="result file, JSON (default %(default)s; the project's: benchmarks/results/ablations.json)",
+    )
+    parser.add_argument(
+        "--plot",
+        default="runs/ablate/ablations.png",
+        help="accuracy-latency plot, '' for none (default %(default)s; the project's: docs/ablations.png)",
+    )
 
 
 def _run_ablate(args: argparse.Namespace) -> int:
@@ -444,7 +463,7 @@ def _add_navigate_args(parser: argparse.ArgumentParser) -> None:
         "--detector",
         default=None,
         help="oracle (simulator boxes), onnx:PATH (exported detector) or ckpt:PATH "
-        "(default: the shipped student, onnx:edgenavmamba/weights/edgenavmamba_student.onnx)",
+        f"(default: onnx: with {DETECTOR_HELP})",
     )
     parser.add_argument("--episodes", type=positive_int, default=200)
     parser.add_argument("--seed", type=int, default=100_000, help="first episode seed (held out from training)")
@@ -481,7 +500,7 @@ def _run_navigate(args: argparse.Namespace) -> int:
         path = train_policy(config, args.out or f"runs/nav/{config.scenario}")
         print(f"wrote {path}")
         return 0
-    from edgenavmamba.navigation.rollout import EpisodeSetup, run_episodes_parallel
+    from edgenavmamba.navigation.rollout import EpisodeSetup, format_summary, run_episodes_parallel
 
     policy_path = args.policy or default_policy(args.scenario)
     if args.export_onnx:
@@ -489,7 +508,7 @@ def _run_navigate(args: argparse.Namespace) -> int:
 
         print(f"wrote {export_policy_onnx(load_policy(policy_path), args.export_onnx)}")
         return 0
-    detector = args.detector or f"onnx:{SHIPPED_DETECTOR}"
+    detector = args.detector or f"onnx:{DEFAULT_DETECTOR}"
     size = args.image_size or (96 if detector == "oracle" else 224)
     setup = EpisodeSetup(str(policy_path), args.scenario, detector, size)
     result = run_episodes_parallel(setup, args.episodes, args.seed, args.workers, args.video,
@@ -498,9 +517,9 @@ def _run_navigate(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(result, indent=2))
     else:
-        counts = ", ".join(f"{k} {v}" for k, v in result["outcomes"].items())
         print(f"{args.scenario} with {detector}: success {result['success_rate']:.1%} over {args.episodes} "
-              f"episodes (seeds from {args.seed}), mean {result['mean_steps']:.1f} steps; {counts}")  # fmt: skip
+              f"episodes (seeds from {args.seed}), mean {result['mean_steps']:.1f} steps")  # fmt: skip
+        print(format_summary(result))
     return 0
 
 
@@ -512,8 +531,8 @@ def predict_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--weights",
-        default=str(SHIPPED_DETECTOR),
-        help="a .ckpt from edgenav fit, or an exported .onnx (default: the shipped student)",
+        default=str(DEFAULT_DETECTOR),
+        help=f"a .ckpt from edgenav fit, or an exported .onnx (default: {DETECTOR_HELP})",
     )
     parser.add_argument("--source", required=True, help="an image, a folder of images, or a video file")
     parser.add_argument("--out", default="runs/predict", help="output folder (default runs/predict)")

@@ -12,20 +12,30 @@ from torchmetrics.detection import MeanAveragePrecision
 
 from edgenavmamba.data.datamodule import YoloDetectionDataset
 from edgenavmamba.data.yolo import DatasetError, check_dataset, open_dataset
+from edgenavmamba.edge.detector import check_output_layout
+from edgenavmamba.edge.session import describe
 from edgenavmamba.errors import EdgeNavError
 from edgenavmamba.export import INPUT_NAME, onnx_session
-from edgenavmamba.models.postprocess import NMS_IOU, decode_detections
+from edgenavmamba.models.postprocess import CONF_THRESHOLD, NMS_IOU, decode_detections
 
 EVAL_CONF_THRESHOLD = 0.001
+#: Box-side bins for recall, in input pixels (side = sqrt(w * h)): where small, far boxes are lost.
+SIDE_BINS = ((0, 16), (16, 32), (32, 64), (64, 10_000))
 
 
 class WeightsError(EdgeNavError):
     """Weights that cannot be used as given."""
 
 
-def onnx_predictor(path: Path, image_size: int | None) -> tuple[Callable[[torch.Tensor], torch.Tensor], int]:
+def onnx_predictor(
+    path: Path, image_size: int | None, num_classes: int | None = None
+) -> tuple[Callable[[torch.Tensor], torch.Tensor], int]:
     """A function from an image batch to predictions, run by onnxruntime one image at a time, and
-    the input side (``image_size``, or the graph's own when None)."""
+    the input side (``image_size``, or the graph's own when None).
+
+    The graph's output must be the project's layout, for ``num_classes`` (default: as many as its
+    width says) on the stride-8 grid; anything else is a one-line error naming the file.
+    """
     try:
         session = onnx_session(path)
     except Exception as error:  # onnxruntime raises its own types for unreadable graphs
@@ -40,6 +50,12 @@ def onnx_predictor(path: Path, image_size: int | None) -> tuple[Callable[[torch.
             f"got {[(i.name, i.shape) for i in inputs]}; export at --image-size {image_size} or evaluate at "
             f"--image-size {shape[-1] if shape else '?'}"
         )
+    outputs = session.get_outputs()
+    out_shape = list(outputs[0].shape) if len(outputs) == 1 else []
+    width = out_shape[-1] if len(out_shape) == 3 else None
+    if num_classes is None:  # no card: the width's count here; evaluate checks it against the data
+        num_classes = width - 5 if isinstance(width, int) and width > 5 else 1
+    check_output_layout(path, out_shape, (image_size, image_size), num_classes, got=describe(outputs))
 
     def predict(images: torch.Tensor) -> torch.Tensor:
         outputs = [session.run(None, {INPUT_NAME: image[None].numpy()})[0] for image in images]
@@ -55,7 +71,7 @@ def load_predictor(weights: Path, image_size: int | None) -> tuple[Callable, lis
     if weights.suffix == ".onnx":
         card = weights.with_name(weights.name + ".json")
         names = json.loads(card.read_text())["classes"] if card.exists() else None
-        predict, image_size = onnx_predictor(weights, image_size)
+        predict, image_size = onnx_predictor(weights, image_size, len(names) if names else None)
         return predict, names, image_size
     from edgenavmamba.training.module import load_detector_checkpoint
 
@@ -68,8 +84,39 @@ def load_predictor(weights: Path, image_size: int | None) -> tuple[Callable, lis
     return predict, module.class_names, image_size or 224
 
 
-def evaluate(weights: str | Path, data: str | Path, image_size: int | None = None, batch_size: int = 16) -> dict:
-    """``{"map50", "map50_95", "per_class": {name: {"ap50_95": ...}}, "images"}`` on the val split."""
+def recall_hits(detections: dict[str, torch.Tensor], target: dict[str, torch.Tensor], iou: float = 0.5) -> torch.Tensor:
+    """Per ground-truth box: whether a detection of its class overlaps it by at least ``iou``."""
+    from torchvision.ops import box_iou
+
+    if len(target["boxes"]) == 0 or len(detections["boxes"]) == 0:
+        return torch.zeros(len(target["boxes"]), dtype=torch.bool)
+    overlap = box_iou(target["boxes"], detections["boxes"])
+    same_class = target["labels"][:, None] == detections["labels"][None, :]
+    return ((overlap >= iou) & same_class).any(1)
+
+
+def recall_by_side(hits: list[torch.Tensor], targets: list[dict], image_size: int) -> dict[str, dict]:
+    """Recall and box count per :data:`SIDE_BINS` bin."""
+    hit = torch.cat(hits) if hits else torch.zeros(0, dtype=torch.bool)
+    boxes = torch.cat([t["boxes"] for t in targets]) if targets else torch.zeros(0, 4)
+    side = ((boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])).clamp(min=0).sqrt() * image_size
+    out = {}
+    for low, high in SIDE_BINS:
+        inside = (side >= low) & (side < high)
+        name = f"{low}-{high}px" if high < 10_000 else f">{low}px"
+        count = int(inside.sum())
+        out[name] = {"boxes": count, "recall": float(hit[inside].float().mean()) if count else None}
+    return out
+
+
+def evaluate(
+    weights: str | Path, data: str | Path, image_size: int | None = None, batch_size: int = 16, split: str = "val"
+) -> dict:
+    """mAP@0.5, mAP@0.5:0.95, per-class AP and recall by box side on one split of a YOLO folder.
+
+    Recall is counted at the decoding thresholds a deployment uses (confidence 0.25, NMS IoU 0.45):
+    a box is found when a detection of its class overlaps it by IoU 0.5.
+    """
     predict, weight_names, image_size = load_predictor(Path(weights), image_size)
     dataset = open_dataset(data, names=weight_names)
     report = check_dataset(dataset)
@@ -78,19 +125,29 @@ def evaluate(weights: str | Path, data: str | Path, image_size: int | None = Non
         raise DatasetError(f"{data}: {len(problems)} problem(s), first: {problems[0]} (see edgenav dataset check)")
     if weight_names is not None and list(weight_names) != list(dataset.names):
         raise WeightsError(f"{weights}: trained on classes {weight_names}, the data has {dataset.names}")
-    samples = dataset.splits["val"]
+    if split not in dataset.splits:
+        raise DatasetError(f"{data}: no {split} split (it has {', '.join(dataset.splits)})")
+    samples = dataset.splits[split]
     val = YoloDetectionDataset(samples, num_classes=len(dataset.names), image_size=image_size)
     metric = MeanAveragePrecision(box_format="xyxy", class_metrics=True, backend="faster_coco_eval")
     metric50 = MeanAveragePrecision(
         box_format="xyxy", iou_thresholds=[0.5], class_metrics=True, backend="faster_coco_eval"
     )
+    hits: list[torch.Tensor] = []
+    all_targets: list[dict] = []
     for start in range(0, len(val), batch_size):
         items = [val[i] for i in range(start, min(start + batch_size, len(val)))]
         images = torch.stack([image for image, _ in items])
-        detections = decode_detections(predict(images), EVAL_CONF_THRESHOLD, NMS_IOU)
+        predictions = predict(images)
+        if start == 0:  # a detector of other classes than the data's would fail deep in the metric
+            check_output_layout(weights, [1, *predictions.shape[1:]], (image_size, image_size), len(dataset.names))
+        detections = decode_detections(predictions, EVAL_CONF_THRESHOLD, NMS_IOU)
         targets = [target for _, target in items]
         metric.update(detections, targets)
         metric50.update(detections, targets)
+        deployed = decode_detections(predictions, CONF_THRESHOLD, NMS_IOU)
+        hits.extend(recall_hits(d, t) for d, t in zip(deployed, targets, strict=True))
+        all_targets.extend(targets)
     result, result50 = metric.compute(), metric50.compute()
     classes = result["classes"].reshape(-1).tolist()
     per_class = {
@@ -105,8 +162,10 @@ def evaluate(weights: str | Path, data: str | Path, image_size: int | None = Non
     return {
         "weights": str(weights),
         "data": str(data),
+        "split": split,
         "images": len(val),
         "map50": float(result["map_50"]),
         "map50_95": float(result["map"]),
         "per_class": per_class,
+        "recall_by_side": recall_by_side(hits, all_targets, image_size),
     }

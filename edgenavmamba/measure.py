@@ -16,7 +16,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -134,12 +134,50 @@ def git_commit() -> str:
     return head + ("-dirty" if dirty else "")
 
 
+def repo_root() -> Path:
+    """The git toplevel of the current directory, else the current directory."""
+    try:
+        top = subprocess.run(["git", "rev-parse", "--show-toplevel"], capture_output=True, text=True, check=True)
+    except (OSError, subprocess.CalledProcessError):
+        return Path.cwd()
+    return Path(top.stdout.strip() or Path.cwd())
+
+
+def repo_relative(value: str, root: str | os.PathLike | None = None) -> str:
+    """``value`` relative to ``root`` (default :func:`repo_root`) when it is an absolute path inside it,
+    else unchanged; ``--option=PATH`` has its path made relative."""
+    if value.startswith("-") and "=" in value:
+        option, rest = value.split("=", 1)
+        return f"{option}={repo_relative(rest, root)}"
+    if not os.path.isabs(value):
+        return value
+    root = Path(repo_root() if root is None else root)
+    # The checkout may be reached through a link: compare the real paths too.
+    for path in dict.fromkeys([Path(os.path.normpath(value)), Path(os.path.realpath(value))]):
+        for base in dict.fromkeys([root, root.resolve()]):
+            if path.is_relative_to(base):
+                return path.relative_to(base).as_posix() or "."
+    return value
+
+
+def recorded_command(argv: Sequence[str] | None = None, root: str | os.PathLike | None = None) -> str:
+    """The command as typed in the repository: ``edgenav ...`` or ``python benchmarks/x.py ...``, with
+    paths inside the repository relative to it, so that result files carry no machine's checkout path."""
+    argv = list(sys.argv if argv is None else argv)
+    root = Path(repo_root() if root is None else root)
+    program = argv[0] if argv and argv[0] else "python"
+    # A console script's absolute path (the venv's bin/edgenav) says only where this checkout lives.
+    is_script = program.endswith(".py") or program == "-c"
+    head = ["python", repo_relative(program, root)] if is_script else [Path(program).name]
+    return shlex.join([*head, *(repo_relative(arg, root) for arg in argv[1:])])
+
+
 def write_results(path: str | os.PathLike, payload: dict) -> Path:
     """Write ``payload`` with provenance to ``path`` atomically (a crash never leaves half a file)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     record = {
-        "command": shlex.join([Path(sys.executable).name, *sys.argv]),
+        "command": recorded_command(),
         "commit": git_commit(),
         "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
         "machine": machine_info(),

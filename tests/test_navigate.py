@@ -121,3 +121,54 @@ def test_navigate_rejects_bad_scenarios_and_detectors(policy: Path, tmp_path: Pa
     assert main([*args, "--detector", f"onnx:{two_classes.path}"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "two.onnx" in err and "needs red, blue, black" in err
+
+
+def test_summaries_split_outcomes_by_whether_the_goal_was_blocked_at_start() -> None:
+    from edgenavmamba.navigation.rollout import format_summary, summarize
+
+    played = [("goal", 10, False), ("wrong_box", 20, True), ("goal", 30, True), ("timeout", 40, False)]
+    played += [("wall", 5, False)]
+    summary = summarize(played, seed=3)
+    assert summary["episodes"] == 5 and summary["success_rate"] == pytest.approx(0.4)
+    assert summary["outcomes"] == {"goal": 2, "wrong_box": 1, "wall": 1, "timeout": 1}
+    assert summary["mean_steps"] == pytest.approx(21.0) and summary["first_success_seed"] == 3
+    blocked, clear = summary["goal_blocked"]["blocked"], summary["goal_blocked"]["clear"]
+    assert blocked == {"episodes": 2, "success_rate": 0.5, "mean_steps": 25.0,
+                       "outcomes": {"goal": 1, "wrong_box": 1, "wall": 0, "timeout": 0}}  # fmt: skip
+    assert clear["episodes"] == 3 and clear["outcomes"] == {"goal": 1, "wrong_box": 0, "wall": 1, "timeout": 1}
+    empty = summarize([("goal", 10, False)], seed=0)["goal_blocked"]["blocked"]
+    assert empty["episodes"] == 0 and empty["success_rate"] is None and empty["mean_steps"] is None
+    table = format_summary(summary).splitlines()
+    assert table[0].split() == ["episodes", "success", "steps", "goal", "wrong_box", "wall", "timeout"]
+    assert table[1].split() == ["all", "5", "40.0%", "21.0", "2", "1", "1", "1"]
+    assert table[2].split() == ["goal", "blocked", "2", "50.0%", "25.0", "1", "1", "0", "0"]
+    assert table[3].split() == ["goal", "clear", "3", "33.3%", "18.3", "1", "0", "1", "1"]
+
+
+def test_navigate_reports_the_blocked_and_clear_layouts(tmp_path: Path, monkeypatch, capsys) -> None:
+    monkeypatch.chdir(tmp_path)  # the shipped policy
+    args = ["navigate", "--scenario", "three_boxes", "--episodes", "4", "--detector", "oracle", "--image-size", "32"]
+    assert main([*args, "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    split = result["goal_blocked"]
+    assert split["blocked"]["episodes"] + split["clear"]["episodes"] == 4
+    for outcome, count in result["outcomes"].items():
+        assert split["blocked"]["outcomes"][outcome] + split["clear"]["outcomes"][outcome] == count
+    assert main(args) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("three_boxes with oracle: success") and out[-2].startswith("goal blocked")
+
+
+def test_every_command_defaults_to_one_detector() -> None:
+    from edgenavmamba.cli import build_parser, predict_parser
+    from edgenavmamba.edge import pipeline
+    from edgenavmamba.weights import DEFAULT_DETECTOR, HYBRID_STUDENT_ONNX
+
+    assert DEFAULT_DETECTOR == HYBRID_STUDENT_ONNX and pipeline.DEFAULT_DETECTOR == DEFAULT_DETECTOR  # edgenav run
+    assert build_parser().parse_args(["evaluate", "--data", "d"]).weights == str(DEFAULT_DETECTOR)
+    assert predict_parser().parse_args(["--source", "s"]).weights == str(DEFAULT_DETECTOR)
+    assert build_parser().parse_args(["navigate"]).detector is None  # onnx:DEFAULT_DETECTOR (tests/test_shipped.py)
+    commands = build_parser()._subparsers._group_actions[0].choices
+    helps = [a.help for name in ("navigate", "evaluate", "run") for a in commands[name]._actions]
+    helps += [a.help for a in predict_parser()._actions]
+    assert sum(DEFAULT_DETECTOR.name in (h or "") for h in helps) == 4

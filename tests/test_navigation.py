@@ -8,7 +8,17 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from edgenavmamba.envs import BoxSpec, SceneSpec
-from edgenavmamba.envs.navigation import FORWARD, LEFT, RIGHT, BoxStateWrapper, GoalBoxEnv, Rewards, make_goal_env
+from edgenavmamba.envs.navigation import (
+    FORWARD,
+    LEFT,
+    RIGHT,
+    BoxStateWrapper,
+    GoalBoxEnv,
+    OracleBoxes,
+    Rewards,
+    goal_blocked,
+    make_goal_env,
+)
 
 ZERO = Rewards(**{name: 0.0 for name in Rewards.__dataclass_fields__})
 CUBE = (0.8, 0.8, 0.8)
@@ -182,3 +192,41 @@ def test_the_oracle_state_skips_the_rgb_render_and_changes_nothing() -> None:
         runs.append(trace)
     env.close()
     assert all(np.array_equal(a, b) for a, b in zip(*runs, strict=True))
+
+
+def test_oracle_noise_keeps_the_x1_y1_x2_y2_layout(env) -> None:
+    scene = (env, Rewards(), (2.0, 4.0), 0.0, [(0, (6.0, 3.5)), (2, (6.0, 4.8))])
+    _, noiseless, _ = arrange(*scene, wrapped=True)
+    noisy = BoxStateWrapper(env, OracleBoxes(noise_std=1e-9, seed=0)).reset(seed=0, options={"goal": 0})[0]
+    assert noiseless[:12].reshape(3, 4)[[0, 2]].all()  # red and black in view: a layout to get wrong
+    np.testing.assert_allclose(noisy, noiseless, atol=1e-6)
+
+
+def test_goal_blocked_on_hand_made_layouts() -> None:
+    start, goal = (0.0, 0.0), (10.0, 0.0)
+    assert goal_blocked(start, goal, [(5.0, 0.0)], 1.0)  # on the way
+    assert not goal_blocked(start, goal, [(5.0, 3.0)], 1.0)  # beside the way
+    assert not goal_blocked(start, goal, [(-3.0, 0.0)], 1.0)  # behind the start
+    assert not goal_blocked(start, goal, [(12.0, 0.0)], 1.0)  # behind the goal
+    assert goal_blocked(start, goal, [(9.0, 0.5)], 1.0)  # entered at x = 8.13, the goal at x = 9
+    assert not goal_blocked(start, goal, [(9.5, 0.9)], 1.0)  # entered at x = 9.06: the goal first
+    assert not goal_blocked(start, goal, [], 1.0)
+    assert goal_blocked(start, goal, [(0.5, 0.5)], 1.0)  # the start is within its reach
+    assert not goal_blocked((9.5, 0.0), goal, [(9.0, 0.9)], 1.0)  # the start is within the goal's
+    # One radius per box, and the goal's own.
+    assert goal_blocked(start, goal, [(5.0, 9.0), (5.0, 1.5)], [1.0, 2.0], goal_radius=1.0)
+    assert not goal_blocked(start, goal, [(5.0, 9.0), (5.0, 1.5)], [2.0, 1.0], goal_radius=1.0)
+    assert goal_blocked(start, goal, [(7.5, 0.0)], 0.4, goal_radius=1.0)  # entered at x = 7.1
+    assert not goal_blocked(start, goal, [(7.5, 0.0)], 0.4, goal_radius=3.0)  # the goal at x = 7, first
+
+
+@pytest.mark.parametrize("other, blocked, outcome", [((4.0, 4.0), True, "wrong_box"), ((4.0, 6.0), False, "goal")])
+def test_reset_info_says_whether_the_straight_walk_to_the_goal_is_blocked(env, other, blocked, outcome) -> None:
+    _, _, info = arrange(env, Rewards(), (1.0, 4.0), 0.0, [(0, (7.0, 4.0)), (1, other)], goal=0)
+    assert [env.reach_radius(box) for box in env.boxes] == pytest.approx([REACH, REACH])  # DESIGN's 1.166 m
+    assert info["goal_blocked"] is blocked
+    for _ in range(100):  # walk straight at the goal
+        _, _, terminated, truncated, info = env.step(FORWARD)
+        if terminated or truncated:
+            break
+    assert info["outcome"] == outcome and info["goal_blocked"] is blocked

@@ -11,6 +11,7 @@ import torch
 from edgenavmamba.cli import main
 from edgenavmamba.training.module import load_detector_checkpoint
 from edgenavmamba.weights import (
+    DEFAULT_DETECTOR,
     DENSE_HEAD_STUDENT_CKPT,
     DENSE_HEAD_STUDENT_INT8,
     DENSE_HEAD_STUDENT_ONNX,
@@ -75,7 +76,8 @@ def test_navigate_defaults_to_the_shipped_student(tmp_path: Path, monkeypatch, c
     monkeypatch.chdir(tmp_path)  # from any directory
     assert main(["navigate", "--scenario", "three_boxes", "--episodes", "1", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
-    assert result["detector"] == f"onnx:{STUDENT_ONNX}" and result["episodes"] == 1
+    assert result["detector"] == f"onnx:{DEFAULT_DETECTOR}" and result["episodes"] == 1
+    assert DEFAULT_DETECTOR == HYBRID_STUDENT_ONNX  # the edge runtime's default too (edgenav run)
 
 
 def test_evaluate_defaults_to_the_shipped_student(tmp_path: Path, capsys) -> None:
@@ -87,4 +89,4 @@ def test_evaluate_defaults_to_the_shipped_student(tmp_path: Path, capsys) -> Non
     )
     assert main(["evaluate", "--data", str(data), "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
-    assert result["weights"] == str(STUDENT_ONNX) and 0.0 <= result["map50_95"] <= result["map50"] <= 1.0
+    assert result["weights"] == str(DEFAULT_DETECTOR) and 0.0 <= result["map50_95"] <= result["map50"] <= 1.0

@@ -43,41 +43,52 @@ def yolo_to_xyxy(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 class Augment:
-    """Class-preserving augmentations on an RGB uint8 image and normalised xyxy boxes."""
+    """Box-aware, class-preserving training augmentations (``torchvision.transforms.v2``).
+
+    Horizontal flip, scale and translate (one affine warp; the uncovered border is mid-grey),
+    brightness, contrast and saturation, but no hue shift: red must stay red. Boxes travel as
+    ``tv_tensors.BoundingBoxes``, are clamped to the frame (a box cut by the edge keeps its visible
+    part, as the labels do) and dropped when a side falls under ``min_side_px``. The random draws
+    come from torch's generator, which the loader seeds per worker: the same seed repeats a run.
+    """
 
     def __init__(
         self,
         flip: float = 0.5,
-        scale: tuple[float, float] = (0.75, 1.25),
+        scale: tuple[float, float] = (0.5, 1.5),
         translate: float = 0.1,
-        brightness: float = 0.2,
-        contrast: float = 0.2,
+        brightness: float = 0.25,
+        contrast: float = 0.25,
+        saturation: float = 0.3,
         min_side_px: float = 2.0,
     ) -> None:
-        self.flip, self.scale, self.translate = flip, scale, translate
-        self.brightness, self.contrast, self.min_side_px = brightness, contrast, min_side_px
+        from torchvision.transforms import v2
 
-    def __call__(self, image: np.ndarray, boxes: np.ndarray, labels: np.ndarray, rng: np.random.Generator):
-        import cv2
+        steps = [
+            v2.RandomHorizontalFlip(flip),
+            v2.RandomAffine(degrees=0.0, translate=(translate, translate), scale=scale, fill=114),
+            v2.ColorJitter(brightness=brightness, contrast=contrast, saturation=saturation),
+            v2.ClampBoundingBoxes(),
+            v2.SanitizeBoundingBoxes(min_size=min_side_px),
+        ]
+        self.transform = v2.Compose(steps)
+
+    def __call__(self, image: np.ndarray, boxes: np.ndarray, labels: np.ndarray) -> tuple:
+        """An RGB uint8 ``(H, W, 3)`` image, normalised xyxy boxes and labels, transformed together."""
+        from torchvision import tv_tensors
 
         height, width = image.shape[:2]
-        if rng.uniform() < self.flip:
-            image = image[:, ::-1]
-            boxes = np.stack([1 - boxes[:, 2], boxes[:, 1], 1 - boxes[:, 0], boxes[:, 3]], axis=1)
-        s = rng.uniform(*self.scale)
-        tx, ty = rng.uniform(-self.translate, self.translate, size=2)
-        # Scale about the centre, then shift; the uncovered border is mid-grey.
-        matrix = np.array([[s, 0, (1 - s) * width / 2 + tx * width], [0, s, (1 - s) * height / 2 + ty * height]])
-        image = cv2.warpAffine(np.ascontiguousarray(image), matrix, (width, height), borderValue=(114, 114, 114))
-        boxes = boxes * s + np.array([(1 - s) / 2 + tx, (1 - s) / 2 + ty] * 2, dtype=np.float32)
-        boxes = boxes.clip(0.0, 1.0)
-        keep = ((boxes[:, 2] - boxes[:, 0]) * width >= self.min_side_px) & (
-            (boxes[:, 3] - boxes[:, 1]) * height >= self.min_side_px
-        )
-        alpha = 1 + rng.uniform(-self.contrast, self.contrast)
-        beta = 255 * rng.uniform(-self.brightness, self.brightness)
-        image = np.clip(image.astype(np.float32) * alpha + beta + (1 - alpha) * 127.5, 0, 255).astype(np.uint8)
-        return image, boxes[keep].astype(np.float32), labels[keep]
+        scale = np.array([width, height, width, height], np.float32)
+        pixels = tv_tensors.Image(torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1))
+        target = {
+            "boxes": tv_tensors.BoundingBoxes(
+                torch.from_numpy(boxes * scale), format="XYXY", canvas_size=(height, width)
+            ),
+            "labels": torch.from_numpy(labels),
+        }
+        pixels, target = self.transform(pixels, target)
+        boxes_out = target["boxes"].numpy().reshape(-1, 4) / scale
+        return pixels.permute(1, 2, 0).numpy(), boxes_out.astype(np.float32), target["labels"].numpy()
 
 
 class YoloDetectionDataset(Dataset):
@@ -113,9 +124,7 @@ class YoloDetectionDataset(Dataset):
         boxes, labels = yolo_to_xyxy(rows)
         image = cv2.resize(image, (self.image_size, self.image_size), interpolation=cv2.INTER_AREA)
         if self.augment is not None:
-            # torch's RNG is seeded per loader worker from the loader's generator: runs repeat.
-            rng = np.random.default_rng([index, int(torch.randint(2**31, (1,)).item())])
-            image, boxes, labels = self.augment(image, boxes, labels, rng)
+            image, boxes, labels = self.augment(image, boxes, labels)
         return to_model_input(image, self.mean, self.std), {
             "boxes": torch.from_numpy(boxes).reshape(-1, 4),
             "labels": torch.from_numpy(labels),
@@ -129,7 +138,10 @@ def collate_detections(batch: list) -> tuple[torch.Tensor, list[dict[str, torch.
 
 
 class YoloDataModule(pl.LightningDataModule):
-    """Train / val loaders over a YOLO folder.
+    """Train / val / test loaders over a YOLO folder.
+
+    ``fit`` reads train and val only (val selects the checkpoint and the learning rate); the
+    ``test`` split, when the folder has one, is read by ``edgenav test`` alone.
 
     Args:
         data: the dataset folder or its ``data.yaml``.
@@ -159,11 +171,18 @@ class YoloDataModule(pl.LightningDataModule):
         self.skipped = 0
         self.train_set: YoloDetectionDataset | None = None
         self.val_set: YoloDetectionDataset | None = None
+        self.test_set: YoloDetectionDataset | None = None
 
     def setup(self, stage: str | None = None) -> None:
-        if self.train_set is not None:
+        # fit / validate open train and val only: the test split is not even checked then.
+        wanted = ("test",) if stage == "test" else ("train", "val") if stage in ("fit", "validate") else None
+        if self.names and all(self._set(split) is not None for split in wanted or ()):
             return
         dataset = open_dataset(self.data)
+        if wanted is not None:
+            if "test" in wanted and "test" not in dataset.splits:
+                self.test_dataloader()  # the one-line error that says how to make a test split
+            dataset.splits = {k: v for k, v in dataset.splits.items() if k in wanted}
         report = check_dataset(dataset)
         bad = {p.path for p in report.problems}
         if report.problems and not self.skip_invalid:
@@ -185,8 +204,16 @@ class YoloDataModule(pl.LightningDataModule):
                 raise DatasetError(f"{self.data}: the {split} split has no usable images")
         self.names = dataset.names
         common = dict(num_classes=len(self.names), image_size=self.image_size)
-        self.train_set = YoloDetectionDataset(splits["train"], augment=Augment() if self.augment else None, **common)
-        self.val_set = YoloDetectionDataset(splits["val"], **common)
+        if "train" in splits:
+            augment = Augment() if self.augment else None
+            self.train_set = YoloDetectionDataset(splits["train"], augment=augment, **common)
+        if "val" in splits:
+            self.val_set = YoloDetectionDataset(splits["val"], **common)
+        if "test" in splits:
+            self.test_set = YoloDetectionDataset(splits["test"], **common)
+
+    def _set(self, split: str) -> YoloDetectionDataset | None:
+        return {"train": self.train_set, "val": self.val_set, "test": self.test_set}[split]
 
     def _loader(self, dataset: Dataset, shuffle: bool) -> DataLoader:
         generator = torch.Generator().manual_seed(self.seed)
@@ -207,4 +234,9 @@ class YoloDataModule(pl.LightningDataModule):
         return self._loader(self.val_set, shuffle=False)
 
     def test_dataloader(self) -> DataLoader:
-        return self._loader(self.val_set, shuffle=False)
+        if self.test_set is None:
+            raise DatasetError(
+                f"{self.data}: no test split; make one with edgenav dataset generate (--test-fraction) "
+                "or add images/test and labels/test"
+            )
+        return self._loader(self.test_set, shuffle=False)

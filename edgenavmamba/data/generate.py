@@ -39,6 +39,7 @@ class GenerateConfig:
     image_size: int = 224
     seed: int = 0
     val_fraction: float = 0.1
+    test_fraction: float = 0.1  # a held-out split, only ever reported (never read by fit)
     domain_rand: bool = True
     min_visible_pixels: int = 12
     min_visible_side: int = 3
@@ -50,11 +51,25 @@ def image_seed(seed: int, index: int) -> int:
     return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
 
 
-def val_indices(config: GenerateConfig) -> set[int]:
-    """A fixed ``val_fraction`` of the indices, drawn from the seed."""
-    count = round(config.num_images * config.val_fraction)
-    order = np.random.default_rng([config.seed, 2**31 - 1]).permutation(config.num_images)
-    return set(order[:count].tolist())
+def split_indices(config: GenerateConfig) -> dict[str, set[int]]:
+    """Fixed ``val_fraction`` and ``test_fraction`` of the indices, drawn from the seed.
+
+    Val takes the first indices of one permutation and test the next ones, so adding a test split
+    leaves val as it was and takes its images from train.
+    """
+    num_val = round(config.num_images * config.val_fraction)
+    num_test = round(config.num_images * config.test_fraction)
+    if num_val + num_test >= config.num_images:
+        raise EdgeNavError(
+            f"--val-fraction {config.val_fraction} and --test-fraction {config.test_fraction} leave no training "
+            f"images out of {config.num_images}"
+        )
+    order = np.random.default_rng([config.seed, 2**31 - 1]).permutation(config.num_images).tolist()
+    return {"val": set(order[:num_val]), "test": set(order[num_val : num_val + num_test])}
+
+
+def split_of(index: int, splits: dict[str, set[int]]) -> str:
+    return next((name for name, indices in splits.items() if index in indices), "train")
 
 
 def sample_scene(rng: np.random.Generator, config: GenerateConfig):
@@ -129,7 +144,7 @@ def _init_worker(config: GenerateConfig, out: str) -> None:
         scene_sampler=lambda rng: sample_scene(rng, config),
         domain_rand=config.domain_rand,
     )
-    _worker.update(env=env, config=config, out=Path(out), val=val_indices(config))
+    _worker.update(env=env, config=config, out=Path(out), splits=split_indices(config))
 
 
 def render_sample(env, config: GenerateConfig, index: int) -> tuple[np.ndarray, list[tuple]]:
@@ -152,7 +167,7 @@ def _generate_one(index: int) -> tuple[int, str, list[int]]:
 
     env, config, out = _worker["env"], _worker["config"], _worker["out"]
     image, rows = render_sample(env, config, index)
-    split = "val" if index in _worker["val"] else "train"
+    split = split_of(index, _worker["splits"])
     name = f"{index:06d}"
     cv2.imwrite(str(out / "images" / split / f"{name}.png"), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
     (out / "labels" / split / f"{name}.txt").write_text(format_label_lines(rows))
@@ -173,16 +188,17 @@ def generate_dataset(
         raise EdgeNavError(f"--num-images must be at least 1, got {config.num_images}")
     if out.exists() and any(out.iterdir()) and not overwrite:
         raise EdgeNavError(f"{out} exists and is not empty; pass --overwrite to replace it, or choose another --out")
+    split_names = ("train", "val", "test") if split_indices(config)["test"] else ("train", "val")
     partial = out.with_name(out.name + ".partial")
     shutil.rmtree(partial, ignore_errors=True)
     for kind in ("images", "labels"):
-        for split in ("train", "val"):
+        for split in split_names:
             (partial / kind / split).mkdir(parents=True, exist_ok=True)
 
     os.environ.setdefault("PYGLET_HEADLESS", "True")
     start = time.perf_counter()
-    counts = {split: {name: 0 for name in CLASS_NAMES} for split in ("train", "val")}
-    images = {"train": 0, "val": 0}
+    counts = {split: {name: 0 for name in CLASS_NAMES} for split in split_names}
+    images = dict.fromkeys(split_names, 0)
     indices = range(config.num_images)
     bar = tqdm(total=config.num_images, desc="rendering", unit="img", disable=not progress)
     if workers <= 1:
@@ -208,7 +224,7 @@ def generate_dataset(
             pool.shutdown(cancel_futures=True)
         _worker.clear()
     wall = time.perf_counter() - start
-    write_data_yaml(partial, list(CLASS_NAMES))
+    write_data_yaml(partial, list(CLASS_NAMES), test="test" in split_names)
     summary = {
         "config": asdict(config),
         "images": images,

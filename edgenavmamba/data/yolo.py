@@ -4,8 +4,11 @@ Layout::
 
     root/
       data.yaml                 names: [red, blue, black]   (train: images/train, val: images/val)
-      images/{train,val}/*.png|jpg
-      labels/{train,val}/*.txt  one line per object: class cx cy w h, normalised to [0, 1]
+      images/{train,val,test}/*.png|jpg
+      labels/{train,val,test}/*.txt  one line per object: class cx cy w h, normalised to [0, 1]
+
+``test`` is optional: a held-out split that training never reads (``edgenav test`` and
+``edgenav evaluate --split test`` report on it).
 
 An image without a label file, or with an empty one, is a background image. Every problem is
 reported with its file (and line); nothing is silently dropped or clamped.
@@ -25,6 +28,8 @@ from edgenavmamba.edge.sources import IMAGE_SUFFIXES, read_image
 from edgenavmamba.errors import EdgeNavError
 
 SPLITS = ("train", "val")
+#: Splits read when present; a missing one is not a problem.
+OPTIONAL_SPLITS = ("test",)
 #: Labels may overshoot [0, 1] by float rounding only.
 EDGE_TOLERANCE = 1e-6
 
@@ -99,8 +104,10 @@ def open_dataset(path: str | Path, names: list[str] | None = None) -> YoloDatase
     elif names is None:
         raise DatasetError(f"{root}: no data.yaml; add one with 'names: [...]' or pass the class names")
     dataset = YoloDataset(root=root, names=list(names), splits={})
-    for split in SPLITS:
+    for split in SPLITS + OPTIONAL_SPLITS:
         image_dir, label_dir = _split_dirs(root, config, split)
+        if split in OPTIONAL_SPLITS and not image_dir.is_dir():
+            continue
         found = image_dir.glob("*") if image_dir.is_dir() else []
         images = sorted(p for p in found if p.suffix.lower() in IMAGE_SUFFIXES)
         stems = {p.stem for p in images}
@@ -228,12 +235,10 @@ def format_report(report: DatasetReport, max_problems: int = 50) -> str:
     return "\n".join(lines)
 
 
-def write_data_yaml(root: Path, names: list[str]) -> Path:
+def write_data_yaml(root: Path, names: list[str], test: bool = False) -> Path:
     path = root / "data.yaml"
-    text = yaml.safe_dump(
-        {"path": ".", "train": "images/train", "val": "images/val", "nc": len(names), "names": list(names)},
-        sort_keys=False,
-    )
+    splits = {"train": "images/train", "val": "images/val", **({"test": "images/test"} if test else {})}
+    text = yaml.safe_dump({"path": ".", **splits, "nc": len(names), "names": list(names)}, sort_keys=False)
     path.write_text(text)
     return path
 

@@ -34,7 +34,8 @@ from edgenavmamba.edge.session import card_path, load_card, onnx_session
 from edgenavmamba.errors import EdgeNavError
 from edgenavmamba.weights import WEIGHTS_DIR
 
-DEFAULT_OUT = Path("benchmarks/results/edge_bench.json")
+#: ``edgenav bench``'s result file; the project's table (benchmarks/results/) only when --out names it.
+DEFAULT_OUT = Path("runs/bench/edge_bench.json")
 SHIPPED = (
     "edgenavmamba_teacher",
     "edgenavmamba_student",

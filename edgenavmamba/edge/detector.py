@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +25,35 @@ from edgenavmamba.errors import InputShapeError
 #: The paper's confidence threshold, used when the model card gives none.
 CONF_THRESHOLD = 0.25
 EXPORT_HINT = "export one with edgenav export --weights CKPT --out FILE.onnx (see edgenav export --help)"
+#: The head predicts on the stride-8 grid: 28 x 28 cells at 224 x 224.
+GRID_STRIDE = 8
+
+
+def check_output_layout(
+    path: str | os.PathLike,
+    shape: Sequence[int | str | None],
+    input_hw: tuple[int, int],
+    num_classes: int,
+    got: str | None = None,
+) -> None:
+    """An :class:`~edgenavmamba.errors.InputShapeError` naming ``path`` unless ``shape`` is
+    ``(1, cells, 4 + 1 + num_classes)`` with one cell per stride-8 cell of an ``input_hw`` input.
+
+    Dynamic (non-integer) dimensions pass; ``got`` describes the output in the message (default
+    ``shape``). A foreign detector (another head, another layout) fails here instead of deep in
+    decoding.
+    """
+    height, width = input_hw
+    cells = (height // GRID_STRIDE) * (width // GRID_STRIDE)
+    expected = (1, cells, 5 + num_classes)
+    dims = list(shape)
+    fits = len(dims) == 3 and all(not isinstance(d, int) or d == e for d, e in zip(dims, expected, strict=True))
+    if not fits or num_classes < 1:
+        raise InputShapeError(
+            f"{path}: a detector for {num_classes} classes gives one output {expected} at a {height}x{width} "
+            f"input (x1 y1 x2 y2, objectness and {num_classes} class logits per cell of the stride-{GRID_STRIDE} "
+            f"grid), this graph gives {got or dims}; {EXPORT_HINT}"
+        )
 
 
 def best_box_per_class(predictions: np.ndarray, num_classes: int, conf_threshold: float) -> np.ndarray:
@@ -49,8 +79,8 @@ class OnnxDetector:
     Reads the input size, normalisation, class names and confidence threshold from the model card
     beside the file when there is one (see :mod:`edgenavmamba.edge.preprocess`). The graph is
     checked on load: one input ``(1, 3, H, W)`` at a fixed size and one output
-    ``(1, cells, 5 + classes)``; anything else is an :class:`~edgenavmamba.errors.InputShapeError`
-    naming the file.
+    ``(1, cells, 5 + classes)``, a cell per stride-8 cell (:func:`check_output_layout`); anything
+    else is an :class:`~edgenavmamba.errors.InputShapeError` naming the file.
 
     Args:
         path: the ``.onnx`` file.
@@ -85,11 +115,7 @@ class OnnxDetector:
         card_classes = list((self.card or {}).get("classes") or [])
         if num_classes is None:
             num_classes = len(card_classes) or (width - 5 if isinstance(width, int) else len(CLASS_NAMES))
-        if len(out_shape) != 3 or (isinstance(width, int) and width != 5 + num_classes) or num_classes < 1:
-            raise InputShapeError(
-                f"{path}: a detector for {num_classes} classes gives one output (1, cells, {5 + num_classes}) "
-                f"(boxes, objectness, class logits), this graph gives {describe(outputs)}; {EXPORT_HINT}"
-            )
+        check_output_layout(path, out_shape, (shape[2], shape[3]), num_classes, got=describe(outputs))
         self.num_classes = num_classes
         if len(card_classes) == num_classes:
             self.classes = tuple(str(c) for c in card_classes)

@@ -26,7 +26,7 @@ from edgenavmamba.edge.policy import OnnxPolicy
 from edgenavmamba.edge.sources import frames
 from edgenavmamba.edge.state import box_state, state_size
 from edgenavmamba.errors import EdgeNavError
-from edgenavmamba.weights import HYBRID_STUDENT_ONNX, policy_onnx
+from edgenavmamba.weights import DEFAULT_DETECTOR, policy_onnx
 
 
 @dataclass
@@ -196,9 +196,8 @@ class EdgePipeline:
 # --------------------------------------------------------------------------------------------
 # edgenav run
 # --------------------------------------------------------------------------------------------
-#: The hybrid student: the student's accuracy, within seed spread, at under half its latency
-#: (README, "The edge student").
-DEFAULT_DETECTOR = HYBRID_STUDENT_ONNX
+# DEFAULT_DETECTOR (edgenavmamba.weights), the hybrid student: the student's accuracy, within
+# seed spread, at under half its latency (README, "The edge student"); every command's default.
 DEFAULT_POLICY = policy_onnx("three_boxes")
 
 
@@ -231,7 +230,7 @@ def run_command(
     detector_path = default_model(
         detector,
         DEFAULT_DETECTOR,
-        "edgenav export --weights CKPT --out edgenavmamba/weights/edgenavmamba_student_hybrid.onnx",
+        f"edgenav export --weights CKPT --out edgenavmamba/weights/{DEFAULT_DETECTOR.name}",
     )
     policy_path = default_model(
         policy,

@@ -15,7 +15,7 @@ and in the edge runtime.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import gymnasium as gym
@@ -44,6 +44,41 @@ class Rewards:
     first_visible: float = 0.1
     explore_forward: float = 0.01
     explore_turn: float = 0.005
+
+
+def goal_blocked(
+    start_xz: Sequence[float],
+    goal_xz: Sequence[float],
+    other_boxes_xz: Sequence[Sequence[float]],
+    radius: float | Sequence[float],
+    goal_radius: float | None = None,
+) -> bool:
+    """Whether walking straight from ``start_xz`` to the goal's centre reaches another box first.
+
+    A box is reached within ``radius`` of its centre (one for all other boxes, or one each);
+    the goal within ``goal_radius`` (default: ``radius``, which must then be one number). The
+    walk is blocked when it enters another box's radius before the goal's; a tie goes to the
+    goal, as in :meth:`GoalBoxEnv.step`.
+    """
+    start, goal = np.asarray(start_xz, float), np.asarray(goal_xz, float)
+    others = np.asarray(other_boxes_xz, float).reshape(-1, 2)
+    radii = np.broadcast_to(np.asarray(radius, float), (len(others),))
+    goal_radius = float(radius) if goal_radius is None else goal_radius
+    direction = goal - start
+    length = float(np.linalg.norm(direction))
+    if length <= goal_radius:
+        return False  # the goal is reached where the walk starts
+    reach_goal = 1.0 - goal_radius / length  # the fraction of the walk at which the goal is reached
+    # |start + t * direction - centre|^2 = r^2, for the first t in [0, reach_goal).
+    offset = start - others
+    a = direction @ direction
+    b = 2.0 * offset @ direction
+    c = np.einsum("ij,ij->i", offset, offset) - radii**2
+    discriminant = b**2 - 4.0 * a * c
+    entry = (-b - np.sqrt(np.maximum(discriminant, 0.0))) / (2.0 * a)
+    inside = c <= 0.0
+    crosses = (discriminant >= 0.0) & (entry >= 0.0) & (entry < reach_goal)
+    return bool((inside | crosses).any())
 
 
 class GoalBoxEnv(BoxRoomEnv):
@@ -122,9 +157,13 @@ class GoalBoxEnv(BoxRoomEnv):
         # A crowded room: the freest pose found, still out of reach of every box.
         self.place_agent(pos=best_pos, dir=best_dir)
 
+    def reach_radius(self, box) -> float:
+        """The box is reached (success or failure) when the agent's centre is this close to its centre."""
+        return self.agent.radius + box.radius + self.reach_margin
+
     def _gap(self, box) -> float:
         """Distance beyond the reach threshold (negative once the box is reached)."""
-        return self._distance(box) - (self.agent.radius + box.radius + self.reach_margin)
+        return self._distance(box) - self.reach_radius(box)
 
     def _distance(self, box) -> float:
         return float(np.linalg.norm((self.agent.pos - box.pos)[[0, 2]]))
@@ -135,12 +174,24 @@ class GoalBoxEnv(BoxRoomEnv):
 
     # --- episode -----------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        """``options={"goal": i}`` makes box ``i`` the goal (default: a random box)."""
+        """``options={"goal": i}`` makes box ``i`` the goal (default: a random box).
+
+        ``info["goal_blocked"]`` (here and on every step) says whether this layout puts another box
+        in the way: see :func:`goal_blocked`, with each box's :meth:`reach_radius`.
+        """
         obs, _ = super().reset(seed=seed, options=options)
         goal = (options or {}).get("goal")
         self.goal_index = int(self.np_random.integers(len(self.boxes))) if goal is None else int(goal)
         self.last_action: int | None = None
         self.goal_distance = self._distance(self.goal_box)
+        others = [box for box in self.boxes if box is not self.goal_box]
+        self.goal_blocked = goal_blocked(
+            self.agent.pos[[0, 2]],
+            self.goal_box.pos[[0, 2]],
+            [box.pos[[0, 2]] for box in others],
+            [self.reach_radius(box) for box in others],
+            goal_radius=self.reach_radius(self.goal_box),
+        )
         return obs, self._info(outcome=None)
 
     def step(self, action: int):
@@ -188,6 +239,7 @@ class GoalBoxEnv(BoxRoomEnv):
             "goal_distance": self.goal_distance,
             "outcome": outcome,
             "is_success": outcome == "goal",
+            "goal_blocked": self.goal_blocked,
             "boxes": [(b.class_id, *b.normalized_xyxy(width, height)) for b in visible_boxes(self)],
         }
 
@@ -229,8 +281,9 @@ class OracleBoxes:
             if self.dropout and self.rng.uniform() < self.dropout:
                 state[class_id] = 0.0
             elif self.noise_std:
+                # Rows (x1, y1) and (x2, y2), sorted per column: still x1 <= x2 and y1 <= y2.
                 box = state[class_id] + self.rng.normal(0.0, self.noise_std, 4)
-                state[class_id] = np.clip(np.sort(box.reshape(2, 2), axis=0).reshape(-1)[[0, 2, 1, 3]], 0, 1)
+                state[class_id] = np.clip(np.sort(box.reshape(2, 2), axis=0).reshape(-1), 0, 1)
         return state
 
 

@@ -61,7 +61,13 @@ def profile_model(model: nn.Module, name: str, input_size: tuple[int, int] = (22
         height, width = args[0].shape[-2:]
         calls.append(scan_macs(module.d_inner, module.d_state, height * width, module.scan_stride))
 
-    hooks = [m.register_forward_hook(record) for m in model.modules() if isinstance(m, LiteSS2D)]
+    scans = [m for m in model.modules() if isinstance(m, LiteSS2D)]
+    hooks = [m.register_forward_hook(record) for m in scans]
+    # The scan's MACs are counted above, whatever runs it: the chunked scan (plain torch ops) spares
+    # a profile the fused kernel's compile on first use (~50 s; `edgenav info` trains nothing).
+    backends = [m.scan_backend for m in scans]
+    for m in scans:
+        m.scan_backend = "chunked"
     counter = FlopCounterMode(display=False)
     was_training = model.training
     model.eval()
@@ -70,6 +76,8 @@ def profile_model(model: nn.Module, name: str, input_size: tuple[int, int] = (22
             model(torch.zeros(1, 3, *input_size))
     finally:
         model.train(was_training)
+        for m, backend in zip(scans, backends, strict=True):
+            m.scan_backend = backend
         for hook in hooks:
             hook.remove()
     macs = counter.get_total_flops() // 2

@@ -57,9 +57,12 @@ def _check_classes(detector, path: str, classes) -> object:
     """The state has one slot per class in the env's order: a detector must detect exactly those."""
     from edgenavmamba.envs.scene import CLASS_NAMES
 
+    classes = [str(c) for c in classes]
     if tuple(classes) != tuple(CLASS_NAMES):
+        # A foreign head's hundreds of names would bury the message: the first few and the count.
+        shown = ", ".join(classes[:5]) + (f", ... ({len(classes)} classes)" if len(classes) > 5 else "")
         raise EdgeNavError(
-            f"{path}: detects {', '.join(classes)}; the navigation state needs {', '.join(CLASS_NAMES)} "
+            f"{path}: detects {shown}; the navigation state needs {', '.join(CLASS_NAMES)} "
             "in that order: use a detector trained on the shapes dataset (edgenav dataset generate)"
         )
     return detector

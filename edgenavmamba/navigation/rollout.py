@@ -1,4 +1,8 @@
-"""Evaluation episodes of a policy on fixed seeds: success rate, episode length, outcomes, video."""
+"""Evaluation episodes of a policy on fixed seeds: success rate, episode length, outcomes, video.
+
+Every summary also splits these figures by layout: episodes whose goal was blocked at the start
+(another box on the straight walk to it) and the others.
+"""
 
 from __future__ import annotations
 
@@ -52,7 +56,10 @@ class EpisodeSetup:
 
 
 def play_episode(policy, env, seed: int, deterministic: bool = True, record: bool = False):
-    """One episode from ``env.reset(seed=seed)``: ``(outcome, steps, frames or None)``.
+    """One episode from ``env.reset(seed=seed)``: ``(outcome, steps, goal_blocked, frames or None)``.
+
+    ``goal_blocked`` is the reset's ``info["goal_blocked"]``: another box lay on the straight walk
+    to the goal (:func:`edgenavmamba.envs.navigation.goal_blocked`).
 
     Sampled actions (``deterministic=False``) draw from torch's generator seeded with ``seed``, so
     an episode is the same whichever process plays it.
@@ -63,7 +70,7 @@ def play_episode(policy, env, seed: int, deterministic: bool = True, record: boo
         torch.manual_seed(seed)
     raw, frames = env.unwrapped, [] if record else None
     state, info = env.reset(seed=seed)
-    done, steps = False, 0
+    blocked, done, steps = bool(info["goal_blocked"]), False, 0
     while not done:
         if record:
             frames.append(side_by_side(raw.render_obs(), raw.render_top_view(), env.boxes, env.goal))
@@ -71,7 +78,7 @@ def play_episode(policy, env, seed: int, deterministic: bool = True, record: boo
         state, _, terminated, truncated, info = env.step(int(action))
         steps += 1
         done = terminated or truncated
-    return info["outcome"], steps, frames
+    return info["outcome"], steps, blocked, frames
 
 
 def run_episodes(
@@ -92,7 +99,7 @@ def run_episodes(
 
     seeds = range(seed, seed + episodes)
     bar = tqdm(seeds, desc="episodes", disable=not progress)
-    played = [play_episode(policy, env, s, deterministic)[:2] for s in bar]
+    played = [play_episode(policy, env, s, deterministic)[:3] for s in bar]
     if video is not None:
         write_episode_gif(policy, env, _first_success(played, seed), video, deterministic)
     return summarize(played, seed)
@@ -109,8 +116,8 @@ def _start_worker(setup: EpisodeSetup) -> None:
     _worker = setup.build()
 
 
-def _play_in_worker(seed: int, deterministic: bool) -> tuple[str, int]:
-    return play_episode(*_worker, seed, deterministic)[:2]
+def _play_in_worker(seed: int, deterministic: bool) -> tuple[str, int, bool]:
+    return play_episode(*_worker, seed, deterministic)[:3]
 
 
 def run_episodes_parallel(
@@ -151,8 +158,8 @@ def run_episodes_parallel(
         env.close()
 
 
-def _first_success(played: list[tuple[str, int]], seed: int) -> int:
-    return next((seed + i for i, (outcome, _) in enumerate(played) if outcome == "goal"), seed)
+def _first_success(played: list[tuple[str, int, bool]], seed: int) -> int:
+    return next((seed + i for i, (outcome, *_) in enumerate(played) if outcome == "goal"), seed)
 
 
 def write_episode_gif(policy, env, seed: int, path: str | Path, deterministic: bool = True) -> Path:
@@ -161,21 +168,54 @@ def write_episode_gif(policy, env, seed: int, path: str | Path, deterministic: b
 
     from edgenavmamba.measure import atomic_output
 
-    _, _, frames = play_episode(policy, env, seed, deterministic, record=True)
+    *_, frames = play_episode(policy, env, seed, deterministic, record=True)
     images = [Image.fromarray(f) for f in frames]
     with atomic_output(path) as partial:
         images[0].save(partial, format="GIF", save_all=True, append_images=images[1:], duration=100, loop=0)
     return Path(path)
 
 
-def summarize(played: list[tuple[str, int]], seed: int) -> dict:
-    """``success_rate``, ``episodes``, ``mean_steps`` and ``outcomes`` of ``(outcome, steps)`` pairs."""
-    outcomes = Counter(outcome for outcome, _ in played)
+OUTCOMES = ("goal", "wrong_box", "wall", "timeout")
+#: The layouts a summary is split by: ``info["goal_blocked"]`` at reset.
+LAYOUTS = {"blocked": True, "clear": False}
+
+
+def _tally(played: list[tuple[str, int, bool]]) -> dict:
+    """``episodes``, ``success_rate``, ``mean_steps`` and ``outcomes``; rates are None without episodes."""
+    outcomes = Counter(outcome for outcome, *_ in played)
     return {
         "episodes": len(played),
-        "seed": seed,
-        "success_rate": outcomes["goal"] / len(played),
-        "mean_steps": float(np.mean([steps for _, steps in played])),
-        "outcomes": {k: outcomes.get(k, 0) for k in ("goal", "wrong_box", "wall", "timeout")},
-        "first_success_seed": _first_success(played, seed) if outcomes["goal"] else None,
+        "success_rate": outcomes["goal"] / len(played) if played else None,
+        "mean_steps": float(np.mean([steps for _, steps, _ in played])) if played else None,
+        "outcomes": {k: outcomes.get(k, 0) for k in OUTCOMES},
     }
+
+
+def summarize(played: list[tuple[str, int, bool]], seed: int) -> dict:
+    """``success_rate``, ``episodes``, ``mean_steps`` and ``outcomes`` of ``(outcome, steps, goal_blocked)``.
+
+    ``goal_blocked`` holds the same figures for the ``blocked`` and the ``clear`` layouts: episodes
+    whose straight walk from the start to the goal reaches another box first, and the others.
+    """
+    total = _tally(played)
+    return {
+        "episodes": total["episodes"],
+        "seed": seed,
+        "success_rate": total["success_rate"],
+        "mean_steps": total["mean_steps"],
+        "outcomes": total["outcomes"],
+        "goal_blocked": {name: _tally([p for p in played if p[2] == flag]) for name, flag in LAYOUTS.items()},
+        "first_success_seed": _first_success(played, seed) if total["outcomes"]["goal"] else None,
+    }
+
+
+def format_summary(summary: dict) -> str:
+    """A :func:`summarize` result as a table: all episodes, then the blocked and the clear layouts."""
+    rows = [("all", summary), *((f"goal {name}", summary["goal_blocked"][name]) for name in LAYOUTS)]
+    lines = [f"{'':14s} {'episodes':>8s} {'success':>8s} {'steps':>6s} " + " ".join(f"{k:>9s}" for k in OUTCOMES)]
+    for name, tally in rows:
+        rate = "-" if tally["success_rate"] is None else f"{tally['success_rate']:.1%}"
+        steps = "-" if tally["mean_steps"] is None else f"{tally['mean_steps']:.1f}"
+        counts = " ".join(f"{tally['outcomes'][k]:>9d}" for k in OUTCOMES)
+        lines.append(f"{name:14s} {tally['episodes']:>8d} {rate:>8s} {steps:>6s} {counts}")
+    return "\n".join(lines)

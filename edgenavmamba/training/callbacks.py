@@ -3,10 +3,14 @@ a model card JSON beside it."""
 
 from __future__ import annotations
 
+import math
+from functools import partial
 from pathlib import Path
 
 import lightning.pytorch as pl
 import torch
+from lightning.pytorch.callbacks import WeightAveraging
+from torch import Tensor
 
 from edgenavmamba.data.datamodule import IMAGENET_MEAN, IMAGENET_STD
 from edgenavmamba.export import export_onnx
@@ -92,6 +96,33 @@ def export_checkpoint(
     return export_model(module, Path(out), fmt, image_size, val_metrics or {}, config)
 
 
+def ramped_ema(averaged: Tensor, current: Tensor, num_averaged: Tensor, decay: float, warmup_steps: int) -> Tensor:
+    """One EMA step whose decay ramps up with the number of updates (as Ultralytics' ModelEMA)."""
+    ramp = decay * (1 - math.exp(-float(num_averaged) / warmup_steps))
+    return averaged + (current - averaged) * (1 - ramp)
+
+
+class WarmupEMA(WeightAveraging):
+    """An EMA of the weights, updated every optimizer step, whose decay ramps up:
+    ``decay * (1 - exp(-n / warmup_steps))`` after ``n`` updates.
+
+    Lightning's ``EMAWeightAveraging`` uses a fixed decay, so early in a run its average is mostly the
+    random init (at 0.998, 76% of it after 138 steps): it validates at mAP 0 for epochs and makes
+    early checkpoint selection meaningless. The ramp lets the average follow the fast early weights.
+    Lightning's ``WeightAveraging`` does the rest: validation and checkpoints use the average (the
+    raw weights are kept as ``current_model_state``), and fit ends with the average in the model.
+
+    Args:
+        decay: the decay once warmed up.
+        warmup_steps: updates over which the decay ramps up (to 63% of ``decay`` at this many).
+    """
+
+    def __init__(self, decay: float = 0.998, warmup_steps: int = 300, use_buffers: bool = True) -> None:
+        if not 0 < decay < 1 or warmup_steps < 1:
+            raise ValueError(f"decay must be in (0, 1) and warmup_steps at least 1, got {decay}, {warmup_steps}")
+        super().__init__(use_buffers=use_buffers, avg_fn=partial(ramped_ema, decay=decay, warmup_steps=warmup_steps))
+
+
 class ExportCallback(pl.Callback):
     """At the end of fit, export the best checkpoint's model to ONNX and ``torch.export`` (.pt2).
 
@@ -119,7 +150,9 @@ class ExportCallback(pl.Callback):
         out.mkdir(parents=True, exist_ok=True)
         best = getattr(trainer.checkpoint_callback, "best_model_path", "") if trainer.checkpoint_callback else ""
         if best:
-            state = torch.load(best, map_location="cpu", weights_only=False)["state_dict"]
+            from edgenavmamba.training.module import load_checkpoint_file
+
+            state = load_checkpoint_file(best)["state_dict"]
             pl_module.model.load_state_dict({k[6:]: v for k, v in state.items() if k.startswith("model.")})
         size = self.image_size or getattr(trainer.datamodule, "image_size", 224)
         metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("val/")}

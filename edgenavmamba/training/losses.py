@@ -10,7 +10,12 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
-from torchvision.ops import box_iou, generalized_box_iou_loss
+from torchvision.ops import box_iou, complete_box_iou_loss, generalized_box_iou_loss
+
+#: How cells are matched to ground-truth boxes (see :class:`DetectionLoss`).
+ASSIGNERS = ("centre", "task_aligned")
+#: The box regression losses.
+BOX_LOSSES = {"giou": generalized_box_iou_loss, "ciou": complete_box_iou_loss}
 
 
 def cell_centres(predictions: Tensor, image_size: tuple[int, int], stride: int = 8) -> Tensor:
@@ -48,16 +53,105 @@ def assign_cells(centres: Tensor, boxes: Tensor, cell_size: Tensor, radius: floa
     return assigned
 
 
-class DetectionLoss(nn.Module):
-    """GIoU box loss and cross-entropy class loss on positive cells, BCE objectness on all cells.
+def candidate_cells(centres: Tensor, boxes: Tensor) -> Tensor:
+    """``(cells, boxes)``: the cell's centre lies inside the box, or it is the box's nearest cell.
 
-    The objectness target of a positive cell is the IoU of its predicted box with its ground
-    truth (detached), so the confidence ranks boxes by quality, which mAP@0.5:0.95 rewards.
+    The head regresses distances from the cell centre to the four sides, so only a cell inside a box
+    can draw it exactly; the nearest cell keeps a box smaller than a cell from having none.
+    """
+    cx, cy = centres[:, :1], centres[:, 1:]
+    inside = (cx > boxes[:, 0]) & (cx < boxes[:, 2]) & (cy > boxes[:, 1]) & (cy < boxes[:, 3])
+    box_centres = (boxes[:, :2] + boxes[:, 2:]) / 2
+    nearest = ((centres[:, None, :] - box_centres[None]) ** 2).sum(-1).argmin(0)
+    inside[nearest, torch.arange(len(boxes), device=boxes.device)] = True
+    return inside
+
+
+def task_aligned_assign(
+    pred_boxes: Tensor,
+    pred_scores: Tensor,
+    centres: Tensor,
+    boxes: Tensor,
+    labels: Tensor,
+    topk: int = 10,
+    alpha: float = 1.0,
+    beta: float = 6.0,
+) -> tuple[Tensor, Tensor]:
+    """Task-aligned assignment (TOOD, as in YOLOv8): each box takes the ``topk`` candidate cells
+    with the highest ``score ** alpha * IoU ** beta``.
+
+    ``pred_scores`` are the cells' class probabilities ``(cells, classes)`` and ``pred_boxes`` their
+    boxes; both are read without gradient. A cell chosen by several boxes keeps the one it overlaps
+    most. Returns the assigned box per cell (-1: background) and its soft target: the alignment
+    normalised so that each box's best cell gets that cell's IoU.
+    """
+    cells = len(centres)
+    assigned = torch.full((cells,), -1, dtype=torch.long, device=centres.device)
+    quality = torch.zeros(cells, dtype=pred_boxes.dtype, device=centres.device)
+    if len(boxes) == 0:
+        return assigned, quality
+    candidates = candidate_cells(centres, boxes)
+    iou = box_iou(pred_boxes, boxes).clamp(min=0.0)  # (cells, boxes)
+    score = pred_scores[:, labels]  # (cells, boxes)
+    alignment = torch.where(candidates, score.pow(alpha) * iou.pow(beta), torch.full_like(iou, -1.0))
+    k = min(topk, cells)
+    top = alignment.topk(k, dim=0).indices  # (k, boxes)
+    chosen = torch.zeros_like(candidates)
+    chosen.scatter_(0, top, True)
+    chosen &= candidates
+    overlap = torch.where(chosen, iou, torch.full_like(iou, -1.0))
+    best_box = overlap.argmax(1)
+    positive = chosen.any(1)
+    assigned[positive] = best_box[positive]
+    # Normalise per box: its best-aligned cell gets the best IoU among its cells.
+    aligned = torch.where(chosen, alignment.clamp(min=0.0), torch.zeros_like(iou))
+    max_align = aligned.amax(0).clamp(min=1e-9)
+    max_iou = torch.where(chosen, iou, torch.zeros_like(iou)).amax(0)
+    normalised = aligned * (max_iou / max_align)
+    rows = torch.arange(cells, device=centres.device)
+    quality[positive] = normalised[rows[positive], best_box[positive]]
+    return assigned, quality
+
+
+class DetectionLoss(nn.Module):
+    """Box loss and cross-entropy class loss on positive cells, BCE objectness on all cells.
+
+    ``assigner="centre"`` (the first release): a cell is positive for the smallest box whose centre
+    region holds it (:func:`assign_cells`); the objectness target is the IoU of its predicted box
+    with the ground truth (detached), so the confidence ranks boxes by quality, which
+    mAP@0.5:0.95 rewards. ``"task_aligned"``: cells are chosen by :func:`task_aligned_assign`, and
+    the objectness target and the weight of each positive's box and class terms are its
+    normalised alignment. ``box_loss`` is GIoU or CIoU (torchvision.ops).
     """
 
-    def __init__(self, box_weight: float = 5.0, obj_weight: float = 1.0, cls_weight: float = 1.0) -> None:
+    def __init__(
+        self,
+        box_weight: float = 5.0,
+        obj_weight: float = 1.0,
+        cls_weight: float = 1.0,
+        assigner: str = "centre",
+        box_loss: str = "giou",
+        topk: int = 10,
+    ) -> None:
         super().__init__()
+        if assigner not in ASSIGNERS:
+            raise ValueError(f"unknown assigner {assigner!r}; choose one of {ASSIGNERS}")
+        if box_loss not in BOX_LOSSES:
+            raise ValueError(f"unknown box loss {box_loss!r}; choose one of {tuple(BOX_LOSSES)}")
         self.box_weight, self.obj_weight, self.cls_weight = box_weight, obj_weight, cls_weight
+        self.assigner, self.box_loss, self.topk = assigner, BOX_LOSSES[box_loss], topk
+
+    def assign(
+        self, predictions: Tensor, target: dict[str, Tensor], centres: Tensor, cell_size: Tensor
+    ) -> tuple[Tensor, Tensor | None]:
+        """Per cell: the index of its ground-truth box (-1: none), and its soft target (None: the IoU)."""
+        if self.assigner == "centre":
+            return assign_cells(centres, target["boxes"], cell_size), None
+        with torch.no_grad():
+            scores = predictions[:, 4:5].sigmoid() * predictions[:, 5:].softmax(-1)
+            return task_aligned_assign(
+                predictions[:, :4], scores, centres, target["boxes"], target["labels"], self.topk
+            )
 
     def forward(
         self, predictions: Tensor, targets: list[dict[str, Tensor]], image_size: tuple[int, int]
@@ -66,26 +160,35 @@ class DetectionLoss(nn.Module):
         cell_size = predictions.new_tensor([8 / image_size[1], 8 / image_size[0]])
         boxes, obj_logits, cls_logits = predictions[..., :4], predictions[..., 4], predictions[..., 5:]
         obj_target = torch.zeros_like(obj_logits)
-        box_losses, cls_losses = [], []
+        box_losses, cls_losses, weights = [], [], []
         for i, target in enumerate(targets):
-            assigned = assign_cells(centres, target["boxes"], cell_size)
+            assigned, quality = self.assign(predictions[i], target, centres, cell_size)
             positive = assigned >= 0
             if not positive.any():
                 continue
             gt_boxes = target["boxes"][assigned[positive]]
             pred_boxes = boxes[i, positive]
-            box_losses.append(generalized_box_iou_loss(pred_boxes, gt_boxes, reduction="none"))
+            box_losses.append(self.box_loss(pred_boxes, gt_boxes, reduction="none"))
             cls_losses.append(
                 F.cross_entropy(cls_logits[i, positive], target["labels"][assigned[positive]], reduction="none")
             )
-            with torch.no_grad():
-                iou = box_iou(pred_boxes, gt_boxes).diagonal().clamp(min=0.0)
-            obj_target[i, positive] = iou
-        num_positive = max(sum(len(b) for b in box_losses), 1)
-        zero = predictions.sum() * 0.0
-        box_loss = torch.cat(box_losses).sum() / num_positive if box_losses else zero
-        cls_loss = torch.cat(cls_losses).sum() / num_positive if cls_losses else zero
-        obj_loss = F.binary_cross_entropy_with_logits(obj_logits, obj_target, reduction="sum") / num_positive
+            if quality is None:
+                with torch.no_grad():
+                    quality = torch.zeros_like(obj_logits[i])
+                    quality[positive] = box_iou(pred_boxes, gt_boxes).diagonal().clamp(min=0.0)
+                weights.append(torch.ones_like(box_losses[-1]))
+            else:
+                weights.append(quality[positive])
+            obj_target[i, positive] = quality[positive]
+        if box_losses:
+            weight = torch.cat(weights)
+            norm = weight.sum().clamp(min=1.0)
+            box_loss = (torch.cat(box_losses) * weight).sum() / norm
+            cls_loss = (torch.cat(cls_losses) * weight).sum() / norm
+        else:
+            norm = predictions.new_tensor(1.0)
+            box_loss = cls_loss = predictions.sum() * 0.0
+        obj_loss = F.binary_cross_entropy_with_logits(obj_logits, obj_target, reduction="sum") / norm
         total = self.box_weight * box_loss + self.obj_weight * obj_loss + self.cls_weight * cls_loss
         return {"loss": total, "box": box_loss.detach(), "obj": obj_loss.detach(), "cls": cls_loss.detach()}
 

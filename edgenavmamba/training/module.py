@@ -7,8 +7,12 @@ is exported, benchmarked and handed on. Training logic stays here; the zoo knows
 from __future__ import annotations
 
 import inspect
+import math
+import pathlib
+import pickle
+import re
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import lightning.pytorch as pl
 import torch
@@ -21,6 +25,10 @@ from edgenavmamba.models.postprocess import CONF_THRESHOLD, NMS_IOU, decode_dete
 from edgenavmamba.training.losses import DetectionLoss, feature_loss, kd_logit_loss
 
 DEFAULT_CLASSES = ("red", "blue", "black")
+Optimizer = Literal["adam", "adamw", "sgd"]
+LrSchedule = Literal["plateau", "cosine"]
+Assigner = Literal["centre", "task_aligned"]
+BoxLoss = Literal["giou", "ciou"]
 
 
 class CheckpointError(EdgeNavError):
@@ -34,11 +42,18 @@ class DetectorModule(pl.LightningModule):
         model: a registered variant name (``edgenav info`` lists them).
         model_kwargs: constructor overrides, e.g. ``{"d_state": 4}``.
         class_names: the dataset's classes, in label order.
-        lr: Adam's learning rate (paper: 1e-4).
-        lr_patience, lr_factor: ReduceLROnPlateau on validation mAP@0.5:0.95.
+        lr: the peak learning rate (paper: Adam at 1e-4).
+        lr_patience, lr_factor: ReduceLROnPlateau on validation mAP@0.5:0.95 (``lr_schedule="plateau"``).
         conf_threshold, nms_iou: decoding for predictions (paper: 0.25 / 0.45).
         eval_conf_threshold: decoding for mAP, which needs the whole precision-recall curve.
         box_weight, obj_weight, cls_weight: weights of the detection loss terms.
+        optimizer: ``adam`` (paper), ``adamw`` or ``sgd`` (Nesterov, ``momentum``).
+        weight_decay: decoupled for AdamW, L2 for the others; never on norms, biases or the S6
+            ``A_log`` / ``D``.
+        lr_schedule: ``plateau`` (paper) or ``cosine``: per-step cosine decay to
+            ``min_lr_ratio * lr`` over the trainer's ``max_epochs``, after a linear warm-up of
+            ``warmup_epochs``.
+        assigner, box_loss: cell assignment and box loss (:class:`~.losses.DetectionLoss`).
     """
 
     def __init__(
@@ -55,12 +70,20 @@ class DetectorModule(pl.LightningModule):
         box_weight: float = 5.0,
         obj_weight: float = 1.0,
         cls_weight: float = 1.0,
+        optimizer: Optimizer = "adam",
+        weight_decay: float = 0.0,
+        momentum: float = 0.937,
+        lr_schedule: LrSchedule = "plateau",
+        warmup_epochs: float = 0.0,
+        min_lr_ratio: float = 0.05,
+        assigner: Assigner = "centre",
+        box_loss: BoxLoss = "giou",
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
         self.class_names = list(class_names)
         self.model = create_detector(model, num_classes=len(self.class_names), **(model_kwargs or {}))
-        self.criterion = DetectionLoss(box_weight, obj_weight, cls_weight)
+        self.criterion = DetectionLoss(box_weight, obj_weight, cls_weight, assigner, box_loss)
         self.val_map = MeanAveragePrecision(box_format="xyxy", class_metrics=True, backend="faster_coco_eval")
 
     def forward(self, images: Tensor) -> Tensor:
@@ -76,41 +99,105 @@ class DetectorModule(pl.LightningModule):
         return losses["loss"]
 
     def validation_step(self, batch: tuple[Tensor, list[dict[str, Tensor]]], batch_idx: int) -> None:
+        self._evaluation_step(batch, "val")
+
+    def test_step(self, batch: tuple[Tensor, list[dict[str, Tensor]]], batch_idx: int) -> None:
+        self._evaluation_step(batch, "test")
+
+    def on_validation_epoch_end(self) -> None:
+        self._log_map("val")
+
+    def on_test_epoch_end(self) -> None:
+        self._log_map("test")
+
+    def _evaluation_step(self, batch: tuple[Tensor, list[dict[str, Tensor]]], split: str) -> None:
         images, targets = batch
         predictions = self.model(images).float()  # bf16-mixed: decode and score in float32
         losses = self.detection_loss(predictions, targets, images)
-        self.log("val/loss", losses["loss"], batch_size=len(images), prog_bar=True, sync_dist=True)
+        self.log(f"{split}/loss", losses["loss"], batch_size=len(images), prog_bar=True, sync_dist=True)
         detections = decode_detections(predictions, self.hparams.eval_conf_threshold, self.hparams.nms_iou)
         self.val_map.update(detections, targets)
 
-    def on_validation_epoch_end(self) -> None:
+    def _log_map(self, split: str) -> None:
         result = self.val_map.compute()
         self.val_map.reset()
         # The metric has already gathered every rank's detections: the values agree across ranks.
-        self.log("val/map50_95", result["map"], prog_bar=True, sync_dist=True)
-        metrics = {"val/map50": result["map_50"]}
+        self.log(f"{split}/map50_95", result["map"], prog_bar=True, sync_dist=True)
+        metrics = {f"{split}/map50": result["map_50"]}
         # torchmetrics' "classes" is a tensor of ids, not a metric: turn it into per-class keys.
         classes = result["classes"].reshape(-1).tolist()
         per_class = result["map_per_class"].reshape(-1).tolist()
         for class_id, ap in zip(classes, per_class, strict=True):
-            metrics[f"val/ap50_95_{self.class_names[int(class_id)]}"] = torch.tensor(ap)
+            metrics[f"{split}/ap50_95_{self.class_names[int(class_id)]}"] = torch.tensor(ap)
         self.log_dict(metrics, sync_dist=True)
 
     def configure_optimizers(self) -> dict:
-        optimizer = torch.optim.Adam(self.trainable_parameters(), lr=self.hparams.lr)
-        scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
-            optimizer, mode="max", factor=self.hparams.lr_factor, patience=self.hparams.lr_patience
+        hp = self.hparams
+        decay, no_decay = [], []
+        for name, param in self.named_trainable_parameters():
+            (no_decay if param.ndim <= 1 or name.endswith(("A_log", ".D")) else decay).append(param)
+        groups = [{"params": decay, "weight_decay": hp.weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
+        if hp.optimizer == "sgd":
+            optimizer = torch.optim.SGD(groups, lr=hp.lr, momentum=hp.momentum, nesterov=True)
+        else:
+            optimizer = (torch.optim.AdamW if hp.optimizer == "adamw" else torch.optim.Adam)(groups, lr=hp.lr)
+        if hp.lr_schedule == "plateau":
+            scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
+                optimizer, mode="max", factor=hp.lr_factor, patience=hp.lr_patience
+            )
+            return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "monitor": "val/map50_95"}}
+        total = max(int(self.trainer.estimated_stepping_batches), 1)
+        warmup = min(int(hp.warmup_epochs * total / max(self.trainer.max_epochs or 1, 1)), total - 1)
+        scheduler = torch.optim.lr_scheduler.LambdaLR(
+            optimizer, lambda step: warmup_cosine(step, warmup, total, hp.min_lr_ratio)
         )
-        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "monitor": "val/map50_95"}}
+        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}
+
+    def named_trainable_parameters(self) -> list[tuple[str, nn.Parameter]]:
+        return [(n, p) for n, p in self.named_parameters() if p.requires_grad]
 
     def trainable_parameters(self) -> list[nn.Parameter]:
-        return [p for p in self.parameters() if p.requires_grad]
+        return [p for _, p in self.named_trainable_parameters()]
+
+
+def warmup_cosine(step: int, warmup: int, total: int, min_ratio: float) -> float:
+    """The learning-rate factor at ``step``: linear from ~0 to 1 over ``warmup`` steps, then a cosine
+    down to ``min_ratio`` at ``total``."""
+    if step < warmup:
+        return (step + 1) / (warmup + 1)
+    progress = min((step - warmup) / max(total - warmup, 1), 1.0)
+    return min_ratio + (1 - min_ratio) * 0.5 * (1 + math.cos(math.pi * progress))
 
 
 def detector_hparams(hparams: dict) -> dict:
     """The hyperparameters a :class:`DetectorModule` takes (a student's KD settings dropped)."""
     accepted = inspect.signature(DetectorModule.__init__).parameters
     return {k: v for k, v in hparams.items() if k in accepted and k != "self"}
+
+
+#: What a checkpoint may hold besides tensors and builtin values: a fit from Python can put a
+#: ``YoloDataModule(data=Path(...))`` into the datamodule's hyperparameters.
+SAFE_CHECKPOINT_GLOBALS = [pathlib.PosixPath, pathlib.PurePosixPath, pathlib.WindowsPath, pathlib.PureWindowsPath]
+
+
+def load_checkpoint_file(path: str | Path) -> Any:
+    """``torch.load`` of tensors and plain values only (``weights_only=True``) onto the CPU.
+
+    A file that pickles anything else (an object whose unpickling could run code) is refused
+    with a :class:`CheckpointError`, never unpickled; other failures (a corrupt file) propagate.
+    """
+    try:
+        with torch.serialization.safe_globals(SAFE_CHECKPOINT_GLOBALS):
+            return torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as error:
+        found = re.search(r"GLOBAL ([\w.]+)", str(error))
+        if found is None:  # not a refused object: a corrupt file, which callers report their way
+            raise
+        raise CheckpointError(
+            f"{path}: refused to unpickle {found.group(1)}: a checkpoint may hold only tensors and plain "
+            "values; if you trust the file, re-save its state_dict and hyper_parameters as plain data, "
+            "or pass another checkpoint"
+        ) from error
 
 
 def load_detector_checkpoint(path: str | Path) -> DetectorModule:
@@ -122,9 +209,11 @@ def load_detector_checkpoint(path: str | Path) -> DetectorModule:
             "or pass another path"
         )
     try:
-        checkpoint = torch.load(path, map_location="cpu", weights_only=False)
+        checkpoint = load_checkpoint_file(path)
         hparams = checkpoint["hyper_parameters"]
         state = checkpoint["state_dict"]
+    except CheckpointError:
+        raise
     except Exception as error:  # a corrupt file fails in many ways inside torch.load
         raise CheckpointError(f"{path}: not a readable Lightning checkpoint ({type(error).__name__})") from error
     module = DetectorModule(**detector_hparams(hparams))
@@ -173,10 +262,19 @@ class DistillationModule(DetectorModule):
         box_weight: float = 5.0,
         obj_weight: float = 1.0,
         cls_weight: float = 1.0,
+        optimizer: Optimizer = "adam",
+        weight_decay: float = 0.0,
+        momentum: float = 0.937,
+        lr_schedule: LrSchedule = "plateau",
+        warmup_epochs: float = 0.0,
+        min_lr_ratio: float = 0.05,
+        assigner: Assigner = "centre",
+        box_loss: BoxLoss = "giou",
     ) -> None:
         super().__init__(
             model, model_kwargs, class_names, lr, lr_patience, lr_factor, conf_threshold, nms_iou,
-            eval_conf_threshold, box_weight, obj_weight, cls_weight,
+            eval_conf_threshold, box_weight, obj_weight, cls_weight, optimizer, weight_decay, momentum,
+            lr_schedule, warmup_epochs, min_lr_ratio, assigner, box_loss,
         )  # fmt: skip
         self.save_hyperparameters()
         teacher = load_detector_checkpoint(teacher_checkpoint)
@@ -218,8 +316,8 @@ class DistillationModule(DetectorModule):
         self.log_dict(logs, batch_size=len(images), prog_bar=True)
         return total
 
-    def trainable_parameters(self) -> list[nn.Parameter]:
-        return [p for n, p in self.named_parameters() if p.requires_grad and not n.startswith("teacher.")]
+    def named_trainable_parameters(self) -> list[tuple[str, nn.Parameter]]:
+        return [(n, p) for n, p in super().named_trainable_parameters() if not n.startswith("teacher.")]
 
     def state_dict(self, *args, **kwargs) -> dict:
         # The teacher is loaded from its own checkpoint; do not copy it into every student checkpoint.

@@ -25,6 +25,8 @@ STRIDED_ELU_STUDENT_ONNX, STRIDED_ELU_STUDENT_CKPT, STRIDED_ELU_STUDENT_INT8 = d
 )
 #: That student with a conv-only stage 1: the fastest, as accurate within seed spread; the one to deploy.
 HYBRID_STUDENT_ONNX, HYBRID_STUDENT_CKPT, HYBRID_STUDENT_INT8 = detector_files("edgenavmamba_student_hybrid")
+#: The detector every command uses by default (run, navigate, evaluate, predict): the hybrid student.
+DEFAULT_DETECTOR = HYBRID_STUDENT_ONNX
 #: The hybrid with ReLU and a dense 3x3 head: as fast in fp32, and the one int8 speeds up.
 DENSE_HEAD_STUDENT_ONNX, DENSE_HEAD_STUDENT_CKPT, DENSE_HEAD_STUDENT_INT8 = detector_files(
     "edgenavmamba_student_dense_head"

@@ -1,0 +1,46 @@
+# The edge student (edgenavmamba_student_hybrid, what `edgenav run` deploys), trained from labels
+# with the converging recipe: AdamW 1e-3, weight decay 0.05, 1 warm-up epoch then a per-step cosine
+# to 5%, an EMA of the weights with a ramped decay (validated, checkpointed and exported),
+# box-aware augmentation.
+# 24 epochs take about 50 minutes on a 2-core CPU.
+#   edgenav fit --config configs/edge_student.yaml
+#   edgenav test --config configs/edge_student.yaml --ckpt_path runs/edge_student/checkpoints/best.ckpt
+seed_everything: 0
+trainer:
+  max_epochs: 24
+  accelerator: auto
+  devices: 1
+  log_every_n_steps: 10
+  logger:
+    - class_path: lightning.pytorch.loggers.CSVLogger
+      init_args: {save_dir: runs, name: edge_student}
+    - class_path: lightning.pytorch.loggers.TensorBoardLogger
+      init_args: {save_dir: runs, name: edge_student}
+  callbacks:
+    - class_path: edgenavmamba.training.callbacks.WarmupEMA
+      init_args: {decay: 0.998, warmup_steps: 300}
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args: {dirpath: runs/edge_student/checkpoints, filename: best, monitor: val/map50_95, mode: max, save_last: true}
+    - class_path: lightning.pytorch.callbacks.LearningRateMonitor
+    - class_path: lightning.pytorch.callbacks.Timer  # fitting time, kept across resumes
+      init_args: {interval: epoch}
+    - class_path: edgenavmamba.training.callbacks.ExportCallback
+      init_args: {dirpath: runs/edge_student/export, formats: [onnx]}
+model:
+  class_path: edgenavmamba.training.DetectorModule
+  init_args:
+    model: edgenavmamba_student_hybrid
+    class_names: [red, blue, black]
+    optimizer: adamw
+    lr: 1.0e-3
+    weight_decay: 0.05
+    lr_schedule: cosine
+    warmup_epochs: 1.0
+    min_lr_ratio: 0.05
+data:
+  class_path: edgenavmamba.data.datamodule.YoloDataModule
+  init_args:
+    data: data/shapes
+    image_size: 224
+    batch_size: 32
+    num_workers: 2

@@ -1,0 +1,45 @@
+# The recipe study: the edge student (configs/edge_student.yaml) trained with the paper's recipe,
+# the converging recipe, and the converging recipe with one ingredient removed or changed at a
+# time. Every row gets the same short budget (12 epochs, about 30 minutes on a 2-core CPU) and is
+# scored on the held-out test split, with recall by box side.
+#   edgenav ablate --config recipes/study.yaml --out benchmarks/results/recipes.json --plot docs/recipes.png
+#   edgenav ablate --config recipes/study.yaml --only recipe_new recipe_paper ...
+# Each run resumes from runs/NAME/checkpoints/last.ckpt; a run with max_epochs done is skipped.
+data: data/shapes
+max_epochs: 12
+split: test
+navigate: false
+latency_repeats: 50
+runs:
+  - name: recipe_new
+    configs: [edge_student.yaml]
+  - name: recipe_paper  # Adam 1e-4, ReduceLROnPlateau on val mAP, no weight decay, no EMA
+    configs: [edge_student.yaml]
+    overrides:
+      model.init_args.optimizer: adam
+      model.init_args.lr: 1.0e-4
+      model.init_args.weight_decay: 0.0
+      model.init_args.lr_schedule: plateau
+      model.init_args.warmup_epochs: 0.0
+    without_callbacks: [WarmupEMA]
+  - name: recipe_no_ema
+    configs: [edge_student.yaml]
+    without_callbacks: [WarmupEMA]
+  - name: recipe_no_augment
+    configs: [edge_student.yaml]
+    overrides: {data.init_args.augment: false}
+  - name: recipe_no_weight_decay
+    configs: [edge_student.yaml]
+    overrides: {model.init_args.weight_decay: 0.0}
+  - name: recipe_constant_lr  # no warm-up, no cosine: AdamW at 1e-3 throughout
+    configs: [edge_student.yaml]
+    overrides: {model.init_args.lr_schedule: plateau, model.init_args.lr_patience: 1000}
+  - name: recipe_task_aligned  # TOOD / YOLOv8 assignment with CIoU, in place of centre sampling with GIoU
+    configs: [edge_student.yaml]
+    overrides: {model.init_args.assigner: task_aligned, model.init_args.box_loss: ciou}
+  - name: recipe_lr_5e-4
+    configs: [edge_student.yaml]
+    overrides: {model.init_args.lr: 5.0e-4}
+  - name: recipe_lr_2e-3
+    configs: [edge_student.yaml]
+    overrides: {model.init_args.lr: 2.0e-3}

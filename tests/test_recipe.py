@@ -1,0 +1,251 @@
+"""The converging recipe: box-aware augmentation, the held-out test split, the EMA, the schedule and
+the task-aligned assigner."""
+
+import itertools
+import json
+from pathlib import Path
+
+import numpy as np
+import onnxruntime as ort
+import pytest
+import torch
+import yaml
+
+import edgenavmamba.data.datamodule as datamodule
+import edgenavmamba.data.yolo as yolo
+from edgenavmamba.cli import main
+from edgenavmamba.data.datamodule import Augment, YoloDataModule
+from edgenavmamba.data.generate import GenerateConfig, generate_dataset
+from edgenavmamba.data.yolo import DatasetError, open_dataset
+from edgenavmamba.models import create_detector
+from edgenavmamba.training.callbacks import WarmupEMA, ramped_ema
+from edgenavmamba.training.losses import DetectionLoss, cell_centres, task_aligned_assign
+from edgenavmamba.training.module import warmup_cosine
+
+SIZE = 64
+CONFIGS = Path(__file__).parent.parent / "configs"
+TINY = ["--model.init_args.model", "edgenavmamba_tiny"]
+
+
+@pytest.fixture(scope="module")
+def shapes(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("data") / "shapes"
+    config = GenerateConfig(num_images=16, image_size=SIZE, seed=11, val_fraction=0.25, test_fraction=0.25)
+    generate_dataset(out, config, workers=1, progress=False)
+    return out
+
+
+def data_args(shapes: Path) -> list[str]:
+    return [
+        "--data.init_args.data", str(shapes),
+        "--data.init_args.image_size", str(SIZE),
+        "--data.init_args.batch_size", "4",
+        "--data.init_args.num_workers", "0",
+    ]  # fmt: skip
+
+
+# --------------------------------------------------------------------------------------------
+# Augmentation
+# --------------------------------------------------------------------------------------------
+def painted(boxes_px: list[tuple[int, int, int, int]], size: int = 96) -> np.ndarray:
+    image = np.full((size, size, 3), 40, np.uint8)
+    for x1, y1, x2, y2 in boxes_px:
+        image[y1:y2, x1:x2] = (230, 20, 20)
+    return image
+
+
+def red_extent(image: np.ndarray, box: np.ndarray) -> tuple[float, float]:
+    """The share of the box's pixels that are red, and of the red pixels that lie in the box."""
+    h, w = image.shape[:2]
+    red = (image[..., 0] > 150) & (image[..., 1] < 90)
+    x1, y1, x2, y2 = np.round(box * [w, h, w, h]).astype(int)
+    inside = red[y1:y2, x1:x2]
+    return float(inside.mean()), float(inside.sum() / max(red.sum(), 1))
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_flipped_and_scaled_boxes_cover_the_same_pixels(seed: int) -> None:
+    torch.manual_seed(seed)
+    augment = Augment(brightness=0.0, contrast=0.0, saturation=0.0)
+    image = painted([(20, 30, 50, 60)])
+    boxes = np.array([[20 / 96, 30 / 96, 50 / 96, 60 / 96]], np.float32)
+    out, out_boxes, labels = augment(image, boxes, np.array([0]))
+    assert out.shape == image.shape and out.dtype == np.uint8
+    if len(out_boxes) == 0:  # moved out of the frame: its pixels went too
+        assert red_extent(out, np.array([0, 0, 1, 1]))[0] < 0.01
+        return
+    assert labels.tolist() == [0]
+    filled, captured = red_extent(out, out_boxes[0])
+    assert filled > 0.9 and captured > 0.9, (filled, captured, out_boxes)
+
+
+def test_a_flip_mirrors_boxes_and_pixels_alike() -> None:
+    augment = Augment(flip=1.0, scale=(1.0, 1.0), translate=0.0, brightness=0.0, contrast=0.0, saturation=0.0)
+    image = painted([(10, 20, 30, 40)])
+    out, boxes, _ = augment(image, np.array([[10 / 96, 20 / 96, 30 / 96, 40 / 96]], np.float32), np.array([2]))
+    np.testing.assert_array_equal(out, image[:, ::-1])
+    np.testing.assert_allclose(boxes, [[66 / 96, 20 / 96, 86 / 96, 40 / 96]], atol=1e-6)
+
+
+def test_photometric_jitter_never_changes_a_red_box_into_another_colour() -> None:
+    torch.manual_seed(0)
+    augment = Augment(flip=0.0, scale=(1.0, 1.0), translate=0.0)
+    image = painted([(0, 0, 96, 96)])
+    for _ in range(20):
+        out, _, _ = augment(image, np.zeros((0, 4), np.float32), np.zeros(0, np.int64))
+        r, g, b = out[48, 48].astype(int)
+        assert r > g + 60 and r > b + 60
+
+
+# --------------------------------------------------------------------------------------------
+# The held-out test split
+# --------------------------------------------------------------------------------------------
+def test_generator_writes_a_test_split_and_keeps_val_as_it_was(shapes: Path, tmp_path: Path) -> None:
+    dataset = open_dataset(shapes)
+    assert {k: len(v) for k, v in dataset.splits.items()} == {"train": 8, "val": 4, "test": 4}
+    assert "test: images/test" in (shapes / "data.yaml").read_text()
+    without = tmp_path / "no_test"
+    config = GenerateConfig(num_images=16, image_size=SIZE, seed=11, val_fraction=0.25, test_fraction=0.0)
+    generate_dataset(without, config, workers=1, progress=False)
+    assert sorted(p.name for p in (without / "images/val").iterdir()) == sorted(
+        p.name for p in (shapes / "images/val").iterdir()
+    )
+    assert not (without / "images/test").exists()
+
+
+def test_fit_never_reads_the_test_split(shapes: Path, tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    opened: list[str] = []
+    for module, name in ((datamodule, "read_image"), (yolo, "read_image"), (datamodule, "parse_labels")):
+        original = getattr(module, name)
+
+        def spy(path, *args, _original=original, **kwargs):
+            opened.append(str(path))
+            return _original(path, *args, **kwargs)
+
+        monkeypatch.setattr(module, name, spy)
+    args = ["fit", "--config", "edge_student.yaml", *TINY, *data_args(shapes)]
+    assert main([*args, "--trainer.max_epochs", "1", "--trainer.limit_train_batches", "2"]) == 0
+    assert opened and not [p for p in opened if "/test/" in p]
+    assert any("/val/" in p for p in opened)
+    # edgenav test is what reads it.
+    opened.clear()
+    best = tmp_path / "runs/edge_student/checkpoints/best.ckpt"
+    assert main(["test", "--config", "edge_student.yaml", *TINY, *data_args(shapes), "--ckpt_path", str(best)]) == 0
+    assert opened and all("/test/" in p for p in opened)
+
+
+def test_testing_a_folder_without_a_test_split_is_a_one_line_error(tmp_path: Path) -> None:
+    root = tmp_path / "d"
+    generate_dataset(root, GenerateConfig(num_images=6, image_size=SIZE, seed=2, test_fraction=0.0), progress=False)
+    module = YoloDataModule(root, image_size=SIZE, num_workers=0)
+    with pytest.raises(DatasetError, match="no test split; make one with edgenav dataset generate"):
+        module.setup("test")
+
+
+# --------------------------------------------------------------------------------------------
+# EMA, schedule, optimizer
+# --------------------------------------------------------------------------------------------
+def test_the_ema_weights_are_what_is_checkpointed_and_exported(shapes: Path, tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    config = yaml.safe_load((CONFIGS / "edge_student.yaml").read_text())
+    ema = next(c for c in config["trainer"]["callbacks"] if c["class_path"].endswith("WarmupEMA"))
+    ema["init_args"]["warmup_steps"] = 1  # a few steps already leave the average apart from the weights
+    (tmp_path / "edge_student.yaml").write_text(yaml.safe_dump(config))
+    args = ["fit", "--config", "edge_student.yaml", *TINY, *data_args(shapes), "--trainer.max_epochs", "1"]
+    assert main(args) == 0
+    checkpoint = torch.load(tmp_path / "runs/edge_student/checkpoints/best.ckpt", map_location="cpu")
+    ema, raw = checkpoint["state_dict"], checkpoint["current_model_state"]
+    weight = "model.head.predict.weight"
+    assert not torch.equal(ema[weight], raw[weight])
+    export = tmp_path / "runs/edge_student/export/edgenavmamba_tiny.onnx"
+    image = torch.randn(1, 3, SIZE, SIZE)
+    session = ort.InferenceSession(str(export), providers=["CPUExecutionProvider"])
+    exported = session.run(None, {"images": image.numpy()})[0]
+    outputs = {}
+    for name, state in (("ema", ema), ("raw", raw)):
+        model = create_detector("edgenavmamba_tiny", num_classes=3).eval()
+        model.load_state_dict({k[6:]: v for k, v in state.items() if k.startswith("model.")})
+        with torch.no_grad():
+            outputs[name] = model(image).numpy()
+    np.testing.assert_allclose(exported, outputs["ema"], atol=1e-4)
+    assert np.abs(exported - outputs["raw"]).max() > 1e-3
+    card = json.loads(export.with_name(export.name + ".json").read_text())
+    assert card["training_config"].endswith("config.yaml")
+
+
+def test_the_ema_decay_ramps_up_from_a_plain_copy() -> None:
+    averaged, current = torch.zeros(3), torch.ones(3)
+    first = ramped_ema(averaged, current, torch.tensor(1), decay=0.998, warmup_steps=300)
+    late = ramped_ema(averaged, current, torch.tensor(100_000), decay=0.998, warmup_steps=300)
+    assert float(first[0]) > 0.99 and float(late[0]) == pytest.approx(0.002)
+    with pytest.raises(ValueError, match="decay must be in"):
+        WarmupEMA(decay=1.0)
+
+
+def test_warmup_then_cosine_reaches_the_floor() -> None:
+    factors = [warmup_cosine(step, 10, 100, 0.05) for step in range(101)]
+    assert factors[0] < 0.1 and factors[9] == pytest.approx(10 / 11)
+    assert max(factors) == pytest.approx(1.0, abs=1e-3) and factors[-1] == pytest.approx(0.05)
+    assert all(a >= b for a, b in itertools.pairwise(factors[10:]))
+
+
+def test_weight_decay_spares_norms_biases_and_the_s6_parameters() -> None:
+    from edgenavmamba.training import DetectorModule
+
+    # The plateau schedule needs no trainer.
+    module = DetectorModule(model="edgenavmamba_tiny", optimizer="adamw", weight_decay=0.05, lr_schedule="plateau")
+    names = dict(module.named_trainable_parameters())
+    decayed = {id(p) for n, p in names.items() if p.ndim > 1 and not n.endswith(("A_log", ".D"))}
+    optimizer = module.configure_optimizers()["optimizer"]
+    assert isinstance(optimizer, torch.optim.AdamW)
+    groups = {g["weight_decay"]: {id(p) for p in g["params"]} for g in optimizer.param_groups}
+    assert groups[0.05] == decayed and not groups[0.0] & decayed
+    assert any(n.endswith("A_log") for n in names)
+
+
+# --------------------------------------------------------------------------------------------
+# Task-aligned assignment
+# --------------------------------------------------------------------------------------------
+def test_task_aligned_assignment_picks_the_best_aligned_cells_inside_each_box() -> None:
+    predictions = torch.zeros(1, 64, 5 + 3)
+    centres = cell_centres(predictions, (64, 64))
+    boxes = torch.tensor([[0.0, 0.0, 0.5, 0.5], [0.6, 0.6, 0.64, 0.64]])  # the second is smaller than a cell
+    labels = torch.tensor([1, 2])
+    pred_boxes = boxes[0].expand(64, 4).clone()
+    scores = torch.full((64, 3), 0.5)
+    assigned, quality = task_aligned_assign(pred_boxes, scores, centres, boxes, labels, topk=4)
+    inside = (centres[:, 0] < 0.5) & (centres[:, 1] < 0.5)
+    assert (assigned == 0).sum() == 4 and inside[assigned == 0].all()
+    assert (assigned == 1).sum() == 1  # the tiny box still gets its nearest cell
+    assert quality[assigned == 0].max() == pytest.approx(1.0)
+    assert (quality[assigned < 0] == 0).all()
+
+
+@pytest.mark.parametrize("assigner", ["centre", "task_aligned"])
+@pytest.mark.parametrize("box_loss", ["giou", "ciou"])
+def test_every_assigner_and_box_loss_trains(assigner: str, box_loss: str) -> None:
+    torch.manual_seed(0)
+    model = create_detector("edgenavmamba_tiny", num_classes=3)
+    criterion = DetectionLoss(assigner=assigner, box_loss=box_loss)
+    images = torch.randn(2, 3, SIZE, SIZE)
+    targets = [
+        {"boxes": torch.tensor([[0.1, 0.1, 0.5, 0.6]]), "labels": torch.tensor([0])},
+        {"boxes": torch.zeros(0, 4), "labels": torch.zeros(0, dtype=torch.long)},
+    ]
+    optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(15):
+        loss = criterion(model(images), targets, (SIZE, SIZE))["loss"]
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        losses.append(float(loss))
+    assert all(np.isfinite(losses)) and losses[-1] < losses[0]
+
+
+def test_unknown_assigner_or_box_loss_is_an_error() -> None:
+    with pytest.raises(ValueError, match="unknown assigner"):
+        DetectionLoss(assigner="simota")
+    with pytest.raises(ValueError, match="unknown box loss"):
+        DetectionLoss(box_loss="diou")

@@ -1,0 +1,61 @@
+"""Study files: runs as overrides with seeds; the runner writes each run's names and folders."""
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from edgenavmamba.ablate import fit_arguments, load_study, run_overlay
+from edgenavmamba.errors import EdgeNavError
+
+
+def write_study(path: Path, runs: list[dict], **top) -> Path:
+    path.write_text(yaml.safe_dump({"data": "data/shapes", "max_epochs": 3, **top, "runs": runs}))
+    return path
+
+
+def test_seeds_expand_into_named_runs_that_seed_trainer_and_loader(tmp_path: Path) -> None:
+    study, _ = load_study(
+        write_study(tmp_path / "s.yaml", [{"name": "a", "configs": ["edge_student.yaml"], "seeds": [0, 1, 2]}])
+    )
+    assert [r.name for r in study.runs] == ["a", "a_seed1", "a_seed2"]
+    assert study.runs[2].overrides == {"seed_everything": 2, "data.init_args.seed": 2}
+
+
+def test_the_runner_names_loggers_and_folders_after_the_run(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    run = {"name": "fast", "configs": ["edge_student.yaml"], "overrides": {"model.init_args.lr": 5e-4}}
+    study, _ = load_study(write_study(tmp_path / "s.yaml", [run]))
+    args = fit_arguments(study, study.runs[0])
+    assert args[args.index("--model.init_args.lr") + 1] == "0.0005"
+    overlay = yaml.safe_load((tmp_path / "runs/fast/run.yaml").read_text())
+    assert "runs/fast/run.yaml" in args
+    loggers = overlay["trainer"]["logger"]
+    assert {(entry["init_args"]["save_dir"], entry["init_args"]["name"]) for entry in loggers} == {("runs", "fast")}
+    dirpaths = [
+        c["init_args"]["dirpath"] for c in overlay["trainer"]["callbacks"] if "dirpath" in c.get("init_args", {})
+    ]
+    assert sorted(dirpaths) == ["runs/fast/checkpoints", "runs/fast/export"]
+
+
+def test_without_callbacks_drops_one_callback_and_rejects_an_unknown_one(tmp_path: Path) -> None:
+    study, _ = load_study(
+        write_study(
+            tmp_path / "s.yaml",
+            [{"name": "x", "configs": ["edge_student.yaml"], "without_callbacks": ["WarmupEMA"]}],
+        )
+    )
+    names = [c["class_path"].rsplit(".", 1)[-1] for c in run_overlay(study.runs[0])["trainer"]["callbacks"]]
+    assert "WarmupEMA" not in names and "ModelCheckpoint" in names
+    study.runs[0].without_callbacks = ["EMA"]
+    with pytest.raises(EdgeNavError, match="are not among its callbacks"):
+        run_overlay(study.runs[0])
+
+
+def test_the_shipped_recipe_study_loads_and_differs_row_by_row() -> None:
+    study, _ = load_study("recipes/study.yaml")
+    assert study.split == "test" and not study.navigate
+    names = [r.name for r in study.runs]
+    assert names[:2] == ["recipe_new", "recipe_paper"] and len(set(names)) == len(names)
+    changes = [(tuple(sorted(r.overrides.items())), tuple(r.without_callbacks)) for r in study.runs]
+    assert len(set(changes)) == len(changes)
