@@ -199,7 +199,7 @@ def test_fast_dev_run_of_every_config(configs, shapes: Path, teacher_ckpt: Path,
 def test_cli_errors_are_one_line(shapes: Path, tmp_path: Path, monkeypatch, capsys) -> None:
     monkeypatch.chdir(tmp_path)
     base = ["fit", "--config", "student.yaml", *tiny_args(shapes), "--trainer.fast_dev_run", "true"]
-    assert main(base) == 2
+    assert main([*base, "--model.init_args.teacher_checkpoint", "runs/other/best.ckpt"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "no such checkpoint" in err and "configs/teacher.yaml" in err
     assert main(["fit", "--config", "studnet.yaml"]) == 2
@@ -207,6 +207,21 @@ def test_cli_errors_are_one_line(shapes: Path, tmp_path: Path, monkeypatch, caps
     assert main(["fit", "--config", "teacher.yaml", *tiny_args(shapes), "--model.init_args.lamda", "2"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Option 'lamda' is not accepted" in err
+
+
+def test_a_fresh_clone_distils_from_the_shipped_teacher(shapes: Path, tmp_path: Path, monkeypatch, caplog) -> None:
+    monkeypatch.chdir(tmp_path)  # no runs/teacher here
+    args = ["fit", "--config", "student.yaml", *tiny_args(shapes), "--trainer.fast_dev_run", "true"]
+    with caplog.at_level("WARNING", logger="edgenavmamba.training.module"):
+        assert main(args) == 0
+    assert "distilling from the shipped teacher edgenavmamba_teacher.ckpt" in caplog.text
+
+
+def test_a_missing_dataset_error_gives_the_command_that_makes_it(tmp_path: Path, monkeypatch, capsys) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert main(["fit", "--config", "edge_student.yaml", "--trainer.fast_dev_run", "true"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "edgenav dataset generate --out data/shapes" in err
 
 
 def test_export_callback_writes_files_that_load_and_agree(shapes: Path, tmp_path: Path, monkeypatch) -> None:

@@ -92,7 +92,10 @@ def open_dataset(path: str | Path, names: list[str] | None = None) -> YoloDatase
     """
     path = Path(path)
     if not path.exists():
-        raise DatasetError(f"{path}: no such file or folder; pass a YOLO dataset folder or its data.yaml")
+        raise DatasetError(
+            f"{path}: no such file or folder; pass a YOLO dataset folder or its data.yaml, or make the MiniWorld "
+            f"Shapes set there (about a minute): edgenav dataset generate --out {path} --workers 2"
+        )
     data_yaml = path if path.is_file() else path / "data.yaml"
     root = data_yaml.parent
     config: dict = {}

@@ -7,6 +7,7 @@ is exported, benchmarked and handed on. Training logic stays here; the zoo knows
 from __future__ import annotations
 
 import inspect
+import logging
 import math
 import pathlib
 import pickle
@@ -24,6 +25,7 @@ from edgenavmamba.models import create_detector
 from edgenavmamba.models.postprocess import CONF_THRESHOLD, NMS_IOU, decode_detections
 from edgenavmamba.training.losses import DetectionLoss, feature_loss, kd_logit_loss
 
+log = logging.getLogger(__name__)
 DEFAULT_CLASSES = ("red", "blue", "black")
 Optimizer = Literal["adam", "adamw", "sgd"]
 LrSchedule = Literal["plateau", "cosine"]
@@ -227,6 +229,22 @@ def load_detector_checkpoint(path: str | Path) -> DetectorModule:
     return module.eval()
 
 
+#: Where ``configs/teacher.yaml`` writes its best checkpoint, which ``configs/student.yaml`` distils from.
+TRAINED_TEACHER = Path("runs/teacher/checkpoints/best.ckpt")
+
+
+def resolve_teacher(path: str | Path) -> Path:
+    """The teacher checkpoint to distil from: ``path``, or the shipped teacher when ``path`` is the
+    default trained-teacher path and no teacher was trained there (a fresh clone)."""
+    from edgenavmamba.weights import TEACHER_CKPT
+
+    path = Path(path)
+    if path == TRAINED_TEACHER and not path.is_file() and TEACHER_CKPT.is_file():
+        log.warning("no teacher trained at %s: distilling from the shipped teacher %s", path, TEACHER_CKPT.name)
+        return TEACHER_CKPT
+    return path
+
+
 class DistillationModule(DetectorModule):
     """The student trained from ground truth and a frozen teacher.
 
@@ -277,7 +295,7 @@ class DistillationModule(DetectorModule):
             lr_schedule, warmup_epochs, min_lr_ratio, assigner, box_loss,
         )  # fmt: skip
         self.save_hyperparameters()
-        teacher = load_detector_checkpoint(teacher_checkpoint)
+        teacher = load_detector_checkpoint(resolve_teacher(teacher_checkpoint))
         if list(teacher.class_names) != self.class_names:
             raise CheckpointError(
                 f"{teacher_checkpoint}: teacher classes {teacher.class_names} "
