@@ -1,9 +1,10 @@
-"""Regenerate the README's tables from benchmarks/results/*.json.
+"""Regenerate the tables of README.md and docs/*.md from benchmarks/results/*.json.
 
-    python benchmarks/render_readme.py          # rewrite the tables in README.md
-    python benchmarks/render_readme.py --check  # exit 1 if README.md is out of date
+    python benchmarks/render_readme.py          # rewrite the tables in every target file
+    python benchmarks/render_readme.py --check  # exit 1 if any target file is out of date
 
-Each table sits between ``<!-- BEGIN name -->`` and ``<!-- END name -->`` markers.
+Each table sits between ``<!-- BEGIN name -->`` and ``<!-- END name -->`` markers, in whichever
+target file shows it (``TARGETS``); every table in ``TABLES`` appears in at least one of them.
 """
 
 from __future__ import annotations
@@ -18,6 +19,15 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"
 README = ROOT / "README.md"
+DOCS = ROOT / "docs"
+#: The files whose marker tables are rendered: the README (one table per topic) and the reports.
+TARGETS = (
+    README,
+    DOCS / "edge.md",
+    DOCS / "ablations.md",
+    DOCS / "scan.md",
+    DOCS / "navigation.md",
+)
 
 
 def _load(name: str) -> dict | None:
@@ -51,7 +61,7 @@ def models_table() -> str | None:
         paper = f"{r['paper_params'] / 1e3:,.0f}k / {r['paper_macs'] / 1e9:.2f} G" if "paper_params" in r else ""
         rows.append(
             [
-                f"`{r['name']}`" + (" (default)" if r["default"] else ""),
+                f"`{r['name']}`",
                 str(r["d_state"]),
                 f"{r['params']:,}",
                 f"{r['size_mb']:.2f}",
@@ -87,7 +97,7 @@ def latency_table() -> str | None:
         "ONNX nodes",
         "ONNX vs torch max abs diff",
         "onnxruntime p50 / p90 ms",
-        "vs default student",
+        "vs student at d_state 1",
         "torch eager p50 / p90 ms",
     ]
     return _table(header, rows) + _provenance(record)
@@ -153,10 +163,11 @@ def dataset_table() -> str | None:
     full = record.get("full_set")
     if full:
         images, objects = full["images"], full["objects"]
-        counts = ", ".join(f"{n} {objects['train'][n] + objects['val'][n]}" for n in objects["train"])
+        counts = ", ".join(f"{n} {sum(split[n] for split in objects.values())}" for n in objects["train"])
+        splits = " + ".join(f"{count} {split}" for split, count in images.items())
         text += (
             f"\nThe full set: `{full['command']}` took {full['wall_s']:.0f} s for "
-            f"{images['train']} train + {images['val']} val images ({counts} objects).\n"
+            f"{splits} images ({counts} objects).\n"
         )
     return text + _provenance(record)
 
@@ -373,17 +384,21 @@ def render(text: str) -> str:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--check", action="store_true", help="exit 1 if README.md is not up to date")
+    parser.add_argument("--check", action="store_true", help="exit 1 if a target file is not up to date")
     args = parser.parse_args()
-    current = README.read_text()
-    updated = render(current)
-    if args.check:
-        if updated != current:
-            print("README.md tables are out of date: run python benchmarks/render_readme.py", file=sys.stderr)
-            return 1
-        return 0
-    README.write_text(updated)
-    print(f"updated {README}")
+    stale = []
+    for path in TARGETS:
+        current = path.read_text()
+        updated = render(current)
+        if updated == current:
+            continue
+        stale.append(path.relative_to(ROOT).as_posix())
+        if not args.check:
+            path.write_text(updated)
+            print(f"updated {path.relative_to(ROOT).as_posix()}")
+    if args.check and stale:
+        print(f"tables out of date in {', '.join(stale)}: run python benchmarks/render_readme.py", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -16,7 +16,8 @@
         --out benchmarks/results/shipped_dense_head_weights.json
 
 Exports each detector given to ONNX and to a weights-only checkpoint, each with its model card,
-evaluates every student's ONNX file and its checkpoint on the val split, and moves the files into
+evaluates every student's ONNX file and its checkpoint on the val split (``--test``: each checkpoint
+on the test split too, recorded on its card), and moves the files into
 ``edgenavmamba/weights/`` only when the two mAPs agree within 0.005 for every student (else exit
 1, nothing shipped). The figures go to ``benchmarks/results/shipped_weights.json`` (or ``--out``).
 """
@@ -69,6 +70,11 @@ def ship(args: argparse.Namespace) -> int:
             name, checked = SHIPPED_AS[key]
             metrics = evaluate(checkpoint, args.data, args.image_size)
             card_metrics = {"val/map50": metrics["map50"], "val/map50_95": metrics["map50_95"]}
+            if args.test:  # held out: reported on the card, never used to choose
+                test = evaluate(checkpoint, args.data, args.image_size, split="test")
+                card_metrics.update({"test/map50": test["map50"], "test/map50_95": test["map50_95"]})
+                card_metrics["test/recall_by_side"] = test["recall_by_side"]
+                metrics["test"] = test
             for fmt in ("onnx", "ckpt"):
                 path = staging / f"{name}.{fmt}"
                 export_checkpoint(checkpoint, path, fmt, args.image_size, card_metrics, run_config(checkpoint))
@@ -124,6 +130,7 @@ def main() -> int:
         help="checkpoint to ship as edgenavmamba_student_dense_head (the hybrid with ReLU and a dense head)",
     )
     parser.add_argument("--image-size", type=int, default=224)
+    parser.add_argument("--test", action="store_true", help="also score each checkpoint on the data's test split")
     parser.add_argument("--out", type=Path, default=RESULTS / "shipped_weights.json")
     args = parser.parse_args()
     if not any(getattr(args, key) for key in SHIPPED_AS):

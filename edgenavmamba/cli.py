@@ -230,7 +230,8 @@ def _add_evaluate_args(parser: argparse.ArgumentParser) -> None:
         default=str(DEFAULT_DETECTOR),
         help=f"a .ckpt from edgenav fit, or an exported .onnx (default: {DETECTOR_HELP})",
     )
-    parser.add_argument("--data", required=True, help="YOLO dataset folder or data.yaml (its val split is used)")
+    parser.add_argument("--data", required=True, help="YOLO dataset folder or data.yaml")
+    parser.add_argument("--split", default="val", help="the split to score: val (default) or test")
     parser.add_argument("--image-size", type=int, default=None, help="default: the ONNX input's, or 224")
     parser.add_argument("--batch-size", type=int, default=16)
     parser.add_argument("--json", action="store_true")
@@ -239,14 +240,18 @@ def _add_evaluate_args(parser: argparse.ArgumentParser) -> None:
 def _run_evaluate(args: argparse.Namespace) -> int:
     from edgenavmamba.evaluate import evaluate
 
-    result = evaluate(args.weights, args.data, args.image_size, args.batch_size)
+    result = evaluate(args.weights, args.data, args.image_size, args.batch_size, args.split)
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
-    print(f"{result['weights']} on {result['data']} ({result['images']} val images)")
+    print(f"{result['weights']} on {result['data']} ({result['images']} {result['split']} images)")
     print(f"mAP@0.5 {result['map50']:.4f}   mAP@0.5:0.95 {result['map50_95']:.4f}")
     for name, ap in result["per_class"].items():
         print(f"  {name:10s} AP@0.5 {ap['ap50']:.4f}   AP@0.5:0.95 {ap['ap50_95']:.4f}")
+    recall = ", ".join(
+        f"{side} {r['recall']:.2f} ({r['boxes']})" for side, r in result["recall_by_side"].items() if r["boxes"]
+    )
+    print(f"recall by box side at confidence 0.25, IoU 0.5 (boxes): {recall}")
     return 0
 
 

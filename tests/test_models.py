@@ -165,18 +165,17 @@ def test_relu_and_dense_head_change_only_the_conv_layers() -> None:
         create_detector("edgenavmamba_tiny", head_conv="deformable")
 
 
-def test_hybrid_and_dense_head_variants_load_the_shipped_weights() -> None:
-    from edgenavmamba.weights import DENSE_HEAD_STUDENT_CKPT, HYBRID_STUDENT_CKPT
+def test_the_hybrid_variant_loads_the_shipped_edge_student() -> None:
+    from edgenavmamba.training.module import load_checkpoint_file
+    from edgenavmamba.weights import HYBRID_STUDENT_CKPT
 
-    for name, ckpt in (("edgenavmamba_student_hybrid", HYBRID_STUDENT_CKPT),
-                       ("edgenavmamba_student_dense_head", DENSE_HEAD_STUDENT_CKPT)):  # fmt: skip
-        state = torch.load(ckpt, map_location="cpu", weights_only=False)["state_dict"]
-        weights = {k.removeprefix("model."): v for k, v in state.items() if k.startswith("model.")}
-        model = create_detector(name)
-        model.load_state_dict(weights)  # strict: the registered variant is the shipped architecture
-        assert count_params(model) == sum(
-            v.numel() for k, v in weights.items() if "running" not in k and "num_batches" not in k
-        )
+    state = load_checkpoint_file(HYBRID_STUDENT_CKPT)["state_dict"]
+    weights = {k.removeprefix("model."): v for k, v in state.items() if k.startswith("model.")}
+    model = create_detector("edgenavmamba_student_hybrid")
+    model.load_state_dict(weights)  # strict: the registered variant is the shipped architecture
+    assert count_params(model) == sum(
+        v.numel() for k, v in weights.items() if "running" not in k and "num_batches" not in k
+    )
 
 
 def test_d_state_is_a_constructor_knob() -> None:

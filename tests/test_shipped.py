@@ -1,4 +1,5 @@
-"""The weights that ship with the package: present, described by their cards, and used by default."""
+"""The weights that ship with the package: the zoo is what a default path needs, every file agrees
+with its source, and the shipped models are good (bounded quality checks, not timings)."""
 
 import json
 from pathlib import Path
@@ -9,67 +10,104 @@ import pytest
 import torch
 
 from edgenavmamba.cli import main
+from edgenavmamba.models import create_detector
 from edgenavmamba.training.module import load_detector_checkpoint
 from edgenavmamba.weights import (
     DEFAULT_DETECTOR,
-    DENSE_HEAD_STUDENT_CKPT,
-    DENSE_HEAD_STUDENT_INT8,
-    DENSE_HEAD_STUDENT_ONNX,
     HYBRID_STUDENT_CKPT,
     HYBRID_STUDENT_INT8,
     HYBRID_STUDENT_ONNX,
-    STRIDED_ELU_STUDENT_CKPT,
-    STRIDED_ELU_STUDENT_INT8,
-    STRIDED_ELU_STUDENT_ONNX,
-    STRIDED_STUDENT_CKPT,
-    STRIDED_STUDENT_INT8,
-    STRIDED_STUDENT_ONNX,
     STUDENT_CKPT,
-    STUDENT_ONNX,
     TEACHER_CKPT,
-    TEACHER_ONNX,
+    WEIGHTS_DIR,
+    policy_onnx,
+    policy_zip,
 )
 
+SCENARIOS = ("one_box", "two_boxes", "three_boxes")
+DETECTORS = (HYBRID_STUDENT_ONNX, HYBRID_STUDENT_CKPT, HYBRID_STUDENT_INT8, STUDENT_CKPT, TEACHER_CKPT)
 
-def test_the_student_and_teacher_ship_with_model_cards() -> None:
-    shipped = (STUDENT_ONNX, STUDENT_CKPT, TEACHER_ONNX, TEACHER_CKPT, STRIDED_STUDENT_ONNX, STRIDED_STUDENT_CKPT,
-               STRIDED_ELU_STUDENT_ONNX, STRIDED_ELU_STUDENT_CKPT,
-               HYBRID_STUDENT_ONNX, HYBRID_STUDENT_CKPT, DENSE_HEAD_STUDENT_ONNX, DENSE_HEAD_STUDENT_CKPT)  # fmt: skip
-    for path in shipped:
+
+@pytest.fixture(scope="module")
+def small_set(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """48 generated images the shipped detectors never saw (another seed than data/shapes)."""
+    from edgenavmamba.data.generate import GenerateConfig, generate_dataset
+
+    data = tmp_path_factory.mktemp("quality") / "shapes"
+    config = GenerateConfig(num_images=48, image_size=224, seed=7, val_fraction=0.5, test_fraction=0.0)
+    generate_dataset(data, config, workers=1, progress=False)
+    return data
+
+
+def test_the_zoo_is_what_the_default_paths_need() -> None:
+    policies = {p.name for s in SCENARIOS for p in (policy_zip(s), policy_onnx(s))}
+    detectors = {p.name for p in DETECTORS} | {f"{p.name}.json" for p in DETECTORS}
+    assert {p.name for p in WEIGHTS_DIR.iterdir() if p.suffix != ".py"} == policies | detectors | {"README.md"}
+    total = sum(p.stat().st_size for p in WEIGHTS_DIR.iterdir())
+    assert total <= 20 * 2**20, f"the package's weights take {total / 2**20:.1f} MB"
+
+
+def test_every_shipped_detector_has_a_card_naming_its_variant() -> None:
+    variants = {HYBRID_STUDENT_ONNX: "edgenavmamba_student_hybrid", HYBRID_STUDENT_CKPT: "edgenavmamba_student_hybrid",
+                HYBRID_STUDENT_INT8: "edgenavmamba_student_hybrid", STUDENT_CKPT: "edgenavmamba_student",
+                TEACHER_CKPT: "edgenavmamba_teacher"}  # fmt: skip
+    for path, variant in variants.items():
         card = json.loads(path.with_name(path.name + ".json").read_text())
-        assert card["classes"] == ["red", "blue", "black"] and card["input"]["shape"] == [1, 3, 224, 224]
-        assert card["val_metrics"]["val/map50"] > 0.5, f"{path.name}: trained weights"
-    assert json.loads(Path(f"{STUDENT_ONNX}.json").read_text())["variant"] == "edgenavmamba_student"
-    assert json.loads(Path(f"{STRIDED_STUDENT_ONNX}.json").read_text())["variant"] == "edgenavmamba_student_strided"
-    assert STUDENT_CKPT.stat().st_size < 4e6, "weights only: no optimizer state"
-    strided_elu = json.loads(Path(f"{STRIDED_ELU_STUDENT_ONNX}.json").read_text())
-    assert strided_elu["variant"] == "edgenavmamba_student_strided"
-    assert strided_elu["model_kwargs"] == {"delta_activation": "elu_plus_one"}
-    hybrid = json.loads(Path(f"{HYBRID_STUDENT_ONNX}.json").read_text())["model_kwargs"]
-    assert hybrid == {"delta_activation": "elu_plus_one", "use_ssm": [False, True, True, True]}
-    dense_head = json.loads(Path(f"{DENSE_HEAD_STUDENT_ONNX}.json").read_text())["model_kwargs"]
-    assert dense_head == {**hybrid, "conv_act": "relu", "head_conv": "dense", "head_dim": 48}
-    for int8 in (STRIDED_STUDENT_INT8, STRIDED_ELU_STUDENT_INT8, HYBRID_STUDENT_INT8, DENSE_HEAD_STUDENT_INT8):
-        assert int8.stat().st_size <= 0.8e6, f"{int8.name}: at most 0.8 MB"
+        assert card["variant"] == variant and card["classes"] == ["red", "blue", "black"]
+        assert card["input"]["shape"] == [1, 3, 224, 224]
+        assert "-dirty" not in card["git_commit"], f"{path.name}: exported from a clean commit"
+    for ckpt in (HYBRID_STUDENT_CKPT, STUDENT_CKPT, TEACHER_CKPT):
+        assert ckpt.stat().st_size < 12e6, "weights only: no optimizer state"
+        module = load_detector_checkpoint(ckpt)  # weights_only=True, strict
+        create_detector(module.hparams.model).load_state_dict(module.model.state_dict())
 
 
-@pytest.mark.parametrize(
-    ("ckpt", "onnx"),
-    [
-        (STUDENT_CKPT, STUDENT_ONNX),
-        (STRIDED_STUDENT_CKPT, STRIDED_STUDENT_ONNX),
-        (STRIDED_ELU_STUDENT_CKPT, STRIDED_ELU_STUDENT_ONNX),
-        (HYBRID_STUDENT_CKPT, HYBRID_STUDENT_ONNX),
-        (DENSE_HEAD_STUDENT_CKPT, DENSE_HEAD_STUDENT_ONNX),
-    ],
-)
-def test_the_shipped_onnx_students_match_their_checkpoints(ckpt: Path, onnx: Path) -> None:
-    module = load_detector_checkpoint(ckpt)
+def test_the_edge_student_onnx_matches_its_checkpoint() -> None:
+    module = load_detector_checkpoint(HYBRID_STUDENT_CKPT)
     image = torch.randn(1, 3, 224, 224, generator=torch.Generator().manual_seed(0))
     with torch.no_grad():
         expected = module.model(image).numpy()
-    session = ort.InferenceSession(str(onnx), providers=["CPUExecutionProvider"])
+    session = ort.InferenceSession(str(HYBRID_STUDENT_ONNX), providers=["CPUExecutionProvider"])
     np.testing.assert_allclose(session.run(None, {"images": image.numpy()})[0], expected, atol=1e-4)
+
+
+def test_the_teacher_checkpoint_exports_an_onnx_that_matches_it(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "teacher.onnx"
+    assert main(["export", "--weights", str(TEACHER_CKPT), "--out", str(out)]) == 0  # parity-checked inside
+    module = load_detector_checkpoint(TEACHER_CKPT)
+    image = torch.randn(1, 3, 224, 224, generator=torch.Generator().manual_seed(1))
+    with torch.no_grad():
+        expected = module.model(image).numpy()
+    session = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    np.testing.assert_allclose(session.run(None, {"images": image.numpy()})[0], expected, atol=1e-4)
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS)
+def test_each_policy_onnx_chooses_the_actions_of_its_zip(scenario: str) -> None:
+    from edgenavmamba.navigation.train import load_policy
+
+    model = load_policy(policy_zip(scenario))
+    session = ort.InferenceSession(str(policy_onnx(scenario)), providers=["CPUExecutionProvider"])
+    states = np.random.default_rng(0).uniform(0, 1, (200, 18)).astype(np.float32)
+    logits = np.concatenate([session.run(None, {session.get_inputs()[0].name: s[None]})[0] for s in states])
+    np.testing.assert_array_equal(logits.argmax(-1), model.predict(states, deterministic=True)[0])
+
+
+def test_the_edge_student_finds_the_boxes_of_unseen_images(small_set: Path) -> None:
+    from edgenavmamba.evaluate import evaluate
+
+    fp32 = evaluate(HYBRID_STUDENT_ONNX, small_set)
+    int8 = evaluate(HYBRID_STUDENT_INT8, small_set)
+    assert fp32["images"] == 24
+    assert fp32["map50"] >= 0.85 and fp32["map50_95"] >= 0.6, fp32
+    assert abs(int8["map50"] - fp32["map50"]) <= 0.03 and abs(int8["map50_95"] - fp32["map50_95"]) <= 0.03
+
+
+def test_the_one_box_policy_reaches_the_goal_on_fixed_seeds(tmp_path: Path, monkeypatch, capsys) -> None:
+    monkeypatch.chdir(tmp_path)
+    args = ["navigate", "--scenario", "one_box", "--episodes", "10", "--detector", "oracle", "--image-size", "48"]
+    assert main([*args, "--workers", "1", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["success_rate"] >= 0.8
 
 
 def test_navigate_defaults_to_the_shipped_student(tmp_path: Path, monkeypatch, capsys) -> None:
@@ -80,13 +118,7 @@ def test_navigate_defaults_to_the_shipped_student(tmp_path: Path, monkeypatch, c
     assert DEFAULT_DETECTOR == HYBRID_STUDENT_ONNX  # the edge runtime's default too (edgenav run)
 
 
-def test_evaluate_defaults_to_the_shipped_student(tmp_path: Path, capsys) -> None:
-    from edgenavmamba.data.generate import GenerateConfig, generate_dataset
-
-    data = tmp_path / "shapes"
-    generate_dataset(
-        data, GenerateConfig(num_images=12, image_size=224, seed=4, val_fraction=0.5), workers=1, progress=False
-    )
-    assert main(["evaluate", "--data", str(data), "--json"]) == 0
+def test_evaluate_defaults_to_the_shipped_student(small_set: Path, capsys) -> None:
+    assert main(["evaluate", "--data", str(small_set), "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["weights"] == str(DEFAULT_DETECTOR) and 0.0 <= result["map50_95"] <= result["map50"] <= 1.0

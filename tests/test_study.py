@@ -59,3 +59,26 @@ def test_the_shipped_recipe_study_loads_and_differs_row_by_row() -> None:
     assert names[:2] == ["recipe_new", "recipe_paper"] and len(set(names)) == len(names)
     changes = [(tuple(sorted(r.overrides.items())), tuple(r.without_callbacks)) for r in study.runs]
     assert len(set(changes)) == len(changes)
+
+
+@pytest.mark.parametrize(
+    ("study_file", "name", "expected"),
+    [
+        ("recipes/study.yaml", "recipe_paper", {"optimizer": "adam", "lr": 1e-4, "lr_schedule": "plateau"}),
+        ("ablations/study.yaml", "student_hybrid_seed2", {"model": "edgenavmamba_student_hybrid"}),
+        ("ablations/study.yaml", "student_d4", {"model_kwargs": {"d_state": 4, "scan_backend": "fused"}}),
+    ],
+)
+def test_shipped_study_rows_parse_into_the_config_they_name(study_file, name, expected, tmp_path, monkeypatch, capsys):
+    from edgenavmamba.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    study, _ = load_study(study_file)
+    run = next(r for r in study.runs if r.name == name)
+    with pytest.raises(SystemExit):
+        main([*fit_arguments(study, run), "--print_config"])
+    config = yaml.safe_load(capsys.readouterr().out)
+    assert expected.items() <= config["model"]["init_args"].items()
+    assert config["trainer"]["logger"][0]["init_args"]["name"] == name
+    if name.endswith("seed2"):
+        assert config["seed_everything"] == 2 and config["data"]["init_args"]["seed"] == 2

@@ -36,14 +36,8 @@ from edgenavmamba.weights import WEIGHTS_DIR
 
 #: ``edgenav bench``'s result file; the project's table (benchmarks/results/) only when --out names it.
 DEFAULT_OUT = Path("runs/bench/edge_bench.json")
-SHIPPED = (
-    "edgenavmamba_teacher",
-    "edgenavmamba_student",
-    "edgenavmamba_student_strided",
-    "edgenavmamba_student_strided_elu",
-    "edgenavmamba_student_hybrid",
-    "edgenavmamba_student_dense_head",
-)
+#: The shipped detectors ``edgenav bench`` times by default (a checkpoint is exported on the fly).
+SHIPPED = ("edgenavmamba_teacher", "edgenavmamba_student", "edgenavmamba_student_hybrid")
 BYTES_PER_MB = 2**20
 _PROFILES: dict[tuple, Any] = {}
 RATIO_KEYS = ("latency_ms_p50", "cpu_ms_per_inference", "params", "file_mb", "macs_no_scan", "macs_with_scan",

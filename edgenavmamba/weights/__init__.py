@@ -6,31 +6,20 @@ Only paths: importing this needs nothing beyond the standard library.
 from pathlib import Path
 
 WEIGHTS_DIR = Path(__file__).resolve().parent
-STUDENT_ONNX = WEIGHTS_DIR / "edgenavmamba_student.onnx"
-STUDENT_CKPT = WEIGHTS_DIR / "edgenavmamba_student.ckpt"
-TEACHER_ONNX = WEIGHTS_DIR / "edgenavmamba_teacher.onnx"
-TEACHER_CKPT = WEIGHTS_DIR / "edgenavmamba_teacher.ckpt"
 
 
 def detector_files(name: str) -> tuple[Path, Path, Path]:
-    """A shipped detector's fp32 ONNX, weights-only checkpoint and int8 ONNX."""
+    """A detector's fp32 ONNX, weights-only checkpoint and int8 ONNX (the ones shipped, or not)."""
     return WEIGHTS_DIR / f"{name}.onnx", WEIGHTS_DIR / f"{name}.ckpt", WEIGHTS_DIR / f"{name}_int8.onnx"
 
 
-#: The strided student: the paper's student with strided scans.
-STRIDED_STUDENT_ONNX, STRIDED_STUDENT_CKPT, STRIDED_STUDENT_INT8 = detector_files("edgenavmamba_student_strided")
-#: The strided student with ELU + 1 for softplus: its accuracy, 6-12% faster.
-STRIDED_ELU_STUDENT_ONNX, STRIDED_ELU_STUDENT_CKPT, STRIDED_ELU_STUDENT_INT8 = detector_files(
-    "edgenavmamba_student_strided_elu"
-)
-#: That student with a conv-only stage 1: the fastest, as accurate within seed spread; the one to deploy.
+#: The edge student (conv-only stage 1, strided ELU + 1 scans after): fp32, checkpoint and int8.
 HYBRID_STUDENT_ONNX, HYBRID_STUDENT_CKPT, HYBRID_STUDENT_INT8 = detector_files("edgenavmamba_student_hybrid")
-#: The detector every command uses by default (run, navigate, evaluate, predict): the hybrid student.
+#: The detector every command uses by default (run, navigate, evaluate, predict, bench): the edge student.
 DEFAULT_DETECTOR = HYBRID_STUDENT_ONNX
-#: The hybrid with ReLU and a dense 3x3 head: as fast in fp32, and the one int8 speeds up.
-DENSE_HEAD_STUDENT_ONNX, DENSE_HEAD_STUDENT_CKPT, DENSE_HEAD_STUDENT_INT8 = detector_files(
-    "edgenavmamba_student_dense_head"
-)
+#: The paper's student and the teacher, as weights-only checkpoints (``edgenav export`` makes ONNX).
+STUDENT_CKPT = WEIGHTS_DIR / "edgenavmamba_student.ckpt"
+TEACHER_CKPT = WEIGHTS_DIR / "edgenavmamba_teacher.ckpt"
 
 
 def policy_zip(scenario: str) -> Path:
