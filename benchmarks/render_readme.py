@@ -50,28 +50,36 @@ def _table(header: list[str], rows: list[list[str]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def models_table() -> str | None:
-    record = _load("models")
-    if record is None:
-        return None
-    rows = []
-    for r in record["rows"]:
-        if not (r["default"] or r["name"] in ("edgenavmamba_student", "edgenavmamba_teacher")):
-            continue
-        paper = f"{r['paper_params'] / 1e3:,.0f}k / {r['paper_macs'] / 1e9:.2f} G" if "paper_params" in r else ""
-        rows.append(
-            [
-                f"`{r['name']}`",
-                str(r["d_state"]),
-                f"{r['params']:,}",
-                f"{r['size_mb']:.2f}",
-                f"{r['macs_no_scan'] / 1e9:.3f}",
-                f"{r['macs_with_scan'] / 1e9:.3f}",
-                paper,
-            ]
-        )
-    header = ["model", "d_state", "params", "fp32 MB", "GMACs (no scan)", "GMACs (with scan)", "paper"]
-    return _table(header, rows) + _provenance(record)
+def _models_table(d_states: bool) -> Callable[[], str | None]:
+    """The zoo at each variant's default ``d_state`` (the README's), or the student and teacher at
+    every ``d_state`` measured (``d_states``)."""
+
+    def table() -> str | None:
+        record = _load("models")
+        if record is None:
+            return None
+        rows = []
+        for r in record["rows"]:
+            wanted = r["name"] in ("edgenavmamba_student", "edgenavmamba_teacher") if d_states else r["default"]
+            if not wanted:
+                continue
+            paper = f"{r['paper_params'] / 1e3:,.0f}k / {r['paper_macs'] / 1e9:.2f} G" if "paper_params" in r else ""
+            rows.append(
+                [
+                    f"`{r['name']}`",
+                    *([str(r["d_state"])] if d_states else []),
+                    f"{r['params']:,}",
+                    f"{r['size_mb']:.2f}",
+                    f"{r['macs_no_scan'] / 1e9:.3f}",
+                    f"{r['macs_with_scan'] / 1e9:.3f}",
+                    paper,
+                ]
+            )
+        header = ["model", *(["d_state"] if d_states else []), "params", "fp32 MB", "GMACs (no scan)"]
+        header += ["GMACs (with scan)", "paper"]
+        return _table(header, rows) + _provenance(record)
+
+    return table
 
 
 def latency_table() -> str | None:
@@ -166,8 +174,7 @@ def dataset_table() -> str | None:
         counts = ", ".join(f"{n} {sum(split[n] for split in objects.values())}" for n in objects["train"])
         splits = " + ".join(f"{count} {split}" for split, count in images.items())
         text += (
-            f"\nThe full set: `{full['command']}` took {full['wall_s']:.0f} s for "
-            f"{splits} images ({counts} objects).\n"
+            f"\nThe full set: `{full['command']}` took {full['wall_s']:.0f} s for {splits} images ({counts} objects).\n"
         )
     return text + _provenance(record)
 
@@ -321,6 +328,73 @@ def _bench_table(name: str) -> Callable[[], str | None]:
     return table
 
 
+def _shipped_accuracy() -> dict[str, dict]:
+    """Val mAP of each shipped ONNX file (the teacher: its checkpoint), by file name, from
+    ``benchmarks/ship_weights.py``'s results."""
+    accuracy = {}
+    for path in sorted(RESULTS.glob("shipped_*weights.json")):
+        record = json.loads(path.read_text())
+        for key, value in record.items():
+            if key.endswith("_onnx") and isinstance(value, dict) and "map50" in value:
+                accuracy[Path(value["weights"]).name] = value
+        if isinstance(record.get("teacher_ckpt"), dict):
+            accuracy.setdefault("edgenavmamba_teacher.onnx", record["teacher_ckpt"])
+    return accuracy
+
+
+def edge_summary_table() -> str | None:
+    """The README's model table: each shipped detector's val mAP, and its ``edgenav bench`` figures at
+    one thread, fp32 beside int8."""
+    record = _load("edge_bench")
+    if record is None:
+        return None
+    entries: list[dict] = []
+    for r in record["rows"]:
+        if r["threads"] != 1:
+            continue
+        if r["precision"] == "fp32":
+            entries.append({"fp32": r})
+        elif entries and "int8" not in entries[-1]:  # an int8 row follows its fp32 row
+            if r["file"].startswith(Path(entries[-1]["fp32"]["file"]).stem):
+                entries[-1]["int8"] = r
+    if not entries:
+        return None
+    accuracy = _shipped_accuracy()
+
+    def timing(r: dict | None) -> str:
+        return "" if r is None else f"{r['latency_ms_p50']:.1f} / {r['latency_ms_p90']:.1f}"
+
+    rows = []
+    for entry in entries:
+        fp32, int8 = entry["fp32"], entry.get("int8")
+        ratio = fp32.get("vs_teacher", {}).get("latency_ms_p50")
+        macs = (
+            ""
+            if fp32["macs_no_scan"] is None
+            else f"{fp32['macs_no_scan'] / 1e9:.3f} / {fp32['macs_with_scan'] / 1e9:.3f}"
+        )
+        result = accuracy.get(fp32["file"])
+        rows.append(
+            [
+                f"`{fp32['file']}`",
+                "" if fp32["params"] is None else f"{fp32['params']:,}",
+                macs,
+                "" if result is None else f"{result['map50']:.3f} / {result['map50_95']:.3f}",
+                timing(fp32),
+                timing(int8),
+                f"{fp32['file_mb']:.2f}" + ("" if int8 is None else f" / {int8['file_mb']:.2f}"),
+                "" if ratio is None else f"{ratio:.2f}",
+            ]
+        )
+    header = ["detector", "params", "GMACs (no scan / scan)", "val mAP@0.5 / 0.5:0.95", "fp32 p50 / p90 ms",
+              "int8 p50 / p90 ms", "MiB fp32 / int8", "fp32 p50 vs teacher"]  # fmt: skip
+    text = _table(header, rows) + _provenance(record)
+    return text + (
+        "_mAP: `edgenav evaluate` of each file on the val split, from `python benchmarks/ship_weights.py` "
+        "(`benchmarks/results/shipped_*weights.json`; the teacher's from its checkpoint)._\n"
+    )
+
+
 def _int8_table(name: str, label: str) -> Callable[[], str | None]:
     """An int8 student against its fp32 ONNX on the val split (``benchmarks/int8_accuracy.py``)."""
 
@@ -345,6 +419,7 @@ TABLES: dict[str, Callable[[], str | None]] = {
     "int8_hybrid": _int8_table("int8_hybrid_accuracy", "hybrid student ONNX"),
     "int8_dense_head": _int8_table("int8_dense_head_accuracy", "dense-head student ONNX"),
     "edge": _bench_table("edge_bench"),
+    "edge_summary": edge_summary_table,  # the README's: one thread, fp32 beside int8
     "edge_variants": _bench_table("edge_variants_bench"),  # the paper's student against the strided ones
     "exact_rewrites": _bench_table("exact_rewrites_bench"),  # the same weights before and after the rewrites
     "scan_layout": _bench_table("scan_layout_bench"),  # the gather against the index-free scan layout
@@ -364,7 +439,8 @@ TABLES: dict[str, Callable[[], str | None]] = {
     "detection": detection_table,
     "ablations": ablations_table,
     "navigation": navigation_table,
-    "models": models_table,
+    "models": _models_table(d_states=False),
+    "models_d_state": _models_table(d_states=True),
     "latency": latency_table,
     "scan": scan_table,
     "fused_scan": fused_scan_table,

@@ -1,30 +1,23 @@
-"""Ship trained detectors as package data, and check each shipped ONNX student against its checkpoint.
+"""Ship trained detectors as package data, and check each shipped ONNX file against its checkpoint.
 
-    python benchmarks/ship_weights.py --data data/shapes \\
-        --student runs/student/checkpoints/best.ckpt --teacher runs/teacher/checkpoints/best.ckpt
-    python benchmarks/ship_weights.py --data data/shapes \\
-        --strided-student runs/student_strided/checkpoints/best.ckpt \\
-        --out benchmarks/results/shipped_strided_weights.json
-    python benchmarks/ship_weights.py --data data/shapes \\
-        --strided-elu-student runs/student_strided_elu/checkpoints/best.ckpt \\
-        --out benchmarks/results/shipped_strided_elu_weights.json
-    python benchmarks/ship_weights.py --data data/shapes \\
-        --hybrid-student runs/student_hybrid_seed1/checkpoints/best.ckpt \\
+    python benchmarks/ship_weights.py --data data/shapes --test \
+        --hybrid-student runs/edge_student/checkpoints/best.ckpt \
         --out benchmarks/results/shipped_hybrid_weights.json
-    python benchmarks/ship_weights.py --data data/shapes \\
-        --dense-head-student runs/student_hybrid_dense_head_seed1/checkpoints/best.ckpt \\
-        --out benchmarks/results/shipped_dense_head_weights.json
+    python benchmarks/ship_weights.py --data data/shapes \
+        --student runs/student/checkpoints/best.ckpt --teacher runs/teacher/checkpoints/best.ckpt
 
-Exports each detector given to ONNX and to a weights-only checkpoint, each with its model card,
-evaluates every student's ONNX file and its checkpoint on the val split (``--test``: each checkpoint
-on the test split too, recorded on its card), and moves the files into
-``edgenavmamba/weights/`` only when the two mAPs agree within 0.005 for every student (else exit
-1, nothing shipped). The figures go to ``benchmarks/results/shipped_weights.json`` (or ``--out``).
+Exports each detector given to its shipped files (the edge student: ONNX and a weights-only
+checkpoint; the paper's student and the teacher: the checkpoint), each with its model card,
+evaluates the ONNX file and the checkpoint on the val split (``--test``: each checkpoint on the
+test split too, recorded on its card), and moves the files into ``edgenavmamba/weights/`` only
+when the two mAPs agree within 0.005 (else exit 1, nothing shipped). The figures go to
+``benchmarks/results/shipped_weights.json`` (or ``--out``).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import sys
@@ -40,18 +33,21 @@ from edgenavmamba.weights import WEIGHTS_DIR
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"
 TOLERANCE = 0.005
-#: The shipped name of each detector this script takes, and whether its ONNX file is checked.
-SHIPPED_AS = {"student": ("edgenavmamba_student", True), "teacher": ("edgenavmamba_teacher", False),
-              "strided_student": ("edgenavmamba_student_strided", True),
-              "strided_elu_student": ("edgenavmamba_student_strided_elu", True),
-              "hybrid_student": ("edgenavmamba_student_hybrid", True),
-              "dense_head_student": ("edgenavmamba_student_dense_head", True)}  # fmt: skip
+#: The shipped name of each detector this script takes and the files it ships; an ONNX file is
+#: checked against its checkpoint. The other variants are rebuilt with edgenav fit / export.
+SHIPPED_AS = {"hybrid_student": ("edgenavmamba_student_hybrid", ("onnx", "ckpt")),
+              "student": ("edgenavmamba_student", ("ckpt",)),
+              "teacher": ("edgenavmamba_teacher", ("ckpt",))}  # fmt: skip
 
 
 def run_config(checkpoint: Path) -> str | None:
-    """The LightningCLI config saved beside the run that wrote ``checkpoint`` (runs/NAME/version_*/)."""
+    """The LightningCLI config saved beside the run that wrote ``checkpoint`` (runs/NAME/version_*/);
+    for an already shipped checkpoint, the one its card names."""
     configs = sorted(checkpoint.parent.parent.glob("version_*/config.yaml"))
-    return str(configs[-1]) if configs else None
+    if configs:
+        return str(configs[-1])
+    card = checkpoint.with_name(checkpoint.name + ".json")
+    return json.loads(card.read_text()).get("training_config") if card.is_file() else None
 
 
 def _shipped_path(result: dict) -> dict:
@@ -64,10 +60,11 @@ def ship(args: argparse.Namespace) -> int:
     # Everything is written beside the shipped files first and moved in only once it checks out.
     staging = Path(tempfile.mkdtemp(prefix=".staging.", dir=WEIGHTS_DIR))
     checks: dict[str, dict] = {}
+    tests: dict[str, dict] = {}
     try:
         files = []
         for key, checkpoint in given.items():
-            name, checked = SHIPPED_AS[key]
+            name, formats = SHIPPED_AS[key]
             metrics = evaluate(checkpoint, args.data, args.image_size)
             card_metrics = {"val/map50": metrics["map50"], "val/map50_95": metrics["map50_95"]}
             if args.test:  # held out: reported on the card, never used to choose
@@ -75,13 +72,15 @@ def ship(args: argparse.Namespace) -> int:
                 card_metrics.update({"test/map50": test["map50"], "test/map50_95": test["map50_95"]})
                 card_metrics["test/recall_by_side"] = test["recall_by_side"]
                 metrics["test"] = test
-            for fmt in ("onnx", "ckpt"):
+            for fmt in formats:
                 path = staging / f"{name}.{fmt}"
                 export_checkpoint(checkpoint, path, fmt, args.image_size, card_metrics, run_config(checkpoint))
                 files += [(path, checkpoint), (path.with_name(path.name + ".json"), checkpoint)]
-            if not checked:
+            if "onnx" not in formats:
                 checks[key] = {"ckpt": metrics}
                 continue
+            if "test" in metrics:
+                tests[key] = metrics["test"]
             onnx_metrics = evaluate(staging / f"{name}.onnx", args.data)
             ckpt_metrics = evaluate(staging / f"{name}.ckpt", args.data, args.image_size)
             delta = {k: abs(onnx_metrics[k] - ckpt_metrics[k]) for k in ("map50", "map50_95")}
@@ -100,6 +99,8 @@ def ship(args: argparse.Namespace) -> int:
                "within_tolerance": within}  # fmt: skip
     for key, check in checks.items():
         payload[f"{key}_ckpt"] = _shipped_path(check["ckpt"])
+        if key in tests:
+            payload[f"{key}_test"] = _shipped_path(tests[key])
         if "onnx" in check:
             payload[f"{key}_onnx"] = _shipped_path(check["onnx"])
             payload[f"{key}_abs_difference"] = check["abs_difference"]
@@ -115,20 +116,11 @@ def ship(args: argparse.Namespace) -> int:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", required=True)
-    parser.add_argument("--student", type=Path, help="checkpoint to ship as edgenavmamba_student")
+    parser.add_argument(
+        "--hybrid-student", type=Path, help="checkpoint to ship as edgenavmamba_student_hybrid (the edge student)"
+    )
+    parser.add_argument("--student", type=Path, help="checkpoint to ship as edgenavmamba_student (the paper's)")
     parser.add_argument("--teacher", type=Path, help="checkpoint to ship as edgenavmamba_teacher")
-    parser.add_argument("--strided-student", type=Path, help="checkpoint to ship as edgenavmamba_student_strided")
-    parser.add_argument(
-        "--strided-elu-student", type=Path, help="checkpoint to ship as edgenavmamba_student_strided_elu (ELU + 1)"
-    )
-    parser.add_argument(
-        "--hybrid-student", type=Path, help="checkpoint to ship as edgenavmamba_student_hybrid (conv-only stage 1)"
-    )
-    parser.add_argument(
-        "--dense-head-student",
-        type=Path,
-        help="checkpoint to ship as edgenavmamba_student_dense_head (the hybrid with ReLU and a dense head)",
-    )
     parser.add_argument("--image-size", type=int, default=224)
     parser.add_argument("--test", action="store_true", help="also score each checkpoint on the data's test split")
     parser.add_argument("--out", type=Path, default=RESULTS / "shipped_weights.json")
