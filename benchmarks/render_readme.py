@@ -255,6 +255,51 @@ def detection_table() -> str | None:
     return _table(header, body) + _provenance(record)
 
 
+def _recall(row: dict, side: str) -> str:
+    found = (row.get("recall_by_side") or {}).get(side) or {}
+    return "" if found.get("recall") is None else f"{found['recall']:.2f}"
+
+
+SIDES = ("0-16px", "16-32px", "32-64px", ">64px")
+
+
+def detector_accuracy_table() -> str | None:
+    """Each detector on each split it may be scored on: mAP and recall by box side."""
+    record = _load("detector_accuracy")
+    if record is None:
+        return None
+    body = [
+        [f"{r['label']} (`{r['variant']}`)", r["split"], f"{r['images']}", f"{r['map50']:.3f}", f"{r['map50_95']:.3f}",
+         *[_recall(r, side) for side in SIDES]]
+        for r in record["rows"]
+    ]  # fmt: skip
+    header = ["detector", "split", "images", "mAP@0.5", "mAP@0.5:0.95"]
+    header += [f"recall {side.replace('px', ' px')}" for side in SIDES]
+    return _table(header, body) + _provenance(record)
+
+
+def recipes_table() -> str | None:
+    """The recipe study: one row per recipe, the same budget, scored on the test split."""
+    record = _load("recipes")
+    if record is None:
+        return None
+    body = []
+    for r in record["rows"]:
+        minutes = "" if r["train_seconds"] is None else f"{r['train_seconds'] / 60:.0f}"
+        changes = ", ".join(f"{k.rsplit('.', 1)[-1]}={v}" for k, v in (r.get("overrides") or {}).items())
+        dropped = ", ".join(f"no {c}" for c in r.get("without_callbacks") or [])
+        body.append(
+            [r["name"], "; ".join(x for x in (changes, dropped) if x) or "the recipe of `edge_student.yaml`",
+             f"{r['map50']:.3f}", f"{r['map50_95']:.3f}", _recall(r, "0-16px"), _recall(r, "16-32px"),
+             f"{r['epochs']}", minutes]
+        )  # fmt: skip
+    header = ["run", "what changes", f"{record['rows'][0].get('split', 'val')} mAP@0.5", "mAP@0.5:0.95"]
+    header += ["recall 0-16 px", "recall 16-32 px", "epochs", "train min"]
+    missing = record.get("not_trained") or []
+    note = f"\nNot trained yet: {', '.join(f'`{m}`' for m in missing)}.\n" if missing else ""
+    return _table(header, body) + note + _provenance(record)
+
+
 def ablations_table() -> str | None:
     """Issue 7's table: every run of the study, with navigation success."""
     record = _load("ablations")
@@ -437,6 +482,8 @@ TABLES: dict[str, Callable[[], str | None]] = {
         "shipped_dense_head_weights", "dense_head_student", "edgenavmamba_student_dense_head"
     ),
     "detection": detection_table,
+    "detector_accuracy": detector_accuracy_table,
+    "recipes": recipes_table,
     "ablations": ablations_table,
     "navigation": navigation_table,
     "models": _models_table(d_states=False),

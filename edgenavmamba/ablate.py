@@ -45,7 +45,7 @@ class StudyRun:
     configs: list[str]
     args: list[str] = field(default_factory=list)
     overrides: dict[str, Any] = field(default_factory=dict)
-    without_callbacks: list[str] = field(default_factory=list)  # class names, e.g. [EMAWeightAveraging]
+    without_callbacks: list[str] = field(default_factory=list)  # class names, e.g. [WarmupEMA]
     seeds: list[int] = field(default_factory=list)
     max_epochs: int | None = None  # default: the study's
 
@@ -292,6 +292,7 @@ def measure_run(study: StudyConfig, run: StudyRun) -> dict:
         "configs": run.configs,
         "args": run.args,
         "overrides": run.overrides,
+        "without_callbacks": run.without_callbacks,
         "variant": variant,
         "model_kwargs": module.hparams.model_kwargs or {},
         "params": profile.params,

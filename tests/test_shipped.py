@@ -42,8 +42,9 @@ def small_set(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_the_zoo_is_what_the_default_paths_need() -> None:
     policies = {p.name for s in SCENARIOS for p in (policy_zip(s), policy_onnx(s))}
     detectors = {p.name for p in DETECTORS} | {f"{p.name}.json" for p in DETECTORS}
-    assert {p.name for p in WEIGHTS_DIR.iterdir() if p.suffix != ".py"} == policies | detectors | {"README.md"}
-    total = sum(p.stat().st_size for p in WEIGHTS_DIR.iterdir())
+    files = [p for p in WEIGHTS_DIR.iterdir() if p.is_file() and p.suffix != ".py"]
+    assert {p.name for p in files} == policies | detectors | {"README.md"}
+    total = sum(p.stat().st_size for p in files)
     assert total <= 20 * 2**20, f"the package's weights take {total / 2**20:.1f} MB"
 
 

@@ -197,7 +197,7 @@ class EdgePipeline:
 # edgenav run
 # --------------------------------------------------------------------------------------------
 # DEFAULT_DETECTOR (edgenavmamba.weights), the hybrid student: the student's accuracy, within
-# seed spread, at under half its latency (README, "The edge student"); every command's default.
+# seed spread, at under half its latency (docs/edge.md, "The students"); every command's default.
 DEFAULT_POLICY = policy_onnx("three_boxes")
 
 

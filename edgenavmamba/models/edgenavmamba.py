@@ -35,7 +35,7 @@ from edgenavmamba.models.selective_scan import (
 
 __all__ = ["DEFAULT_D_STATE", "EdgeNavMamba", "LiteConvSSMBlock", "LiteSS2D", "S6Core"]
 
-#: The default SSM state size. Chosen on measured latency; see README "Choosing d_state".
+#: The default SSM state size. Chosen on measured latency; see docs/scan.md, "Choosing d_state".
 DEFAULT_D_STATE = 1
 #: Total stride of the backbone: input sides must be multiples of it.
 MAX_STRIDE = 32
@@ -168,7 +168,7 @@ class LiteSS2D(nn.Module):
             S6Core(d_inner, d_state, dt_rank, delta_activation=delta_activation) for _ in range(num_cores)
         )
         # LayerNorm per token: the merged scan output's scale varies along the sequence, and
-        # BatchNorm here cost 0.10 mAP@0.5 in a 2-epoch run (README, "The edge student").
+        # BatchNorm here cost 0.10 mAP@0.5 in a 2-epoch run (docs/edge.md, "The students").
         self.out_norm = nn.LayerNorm(d_inner)
         self.out_proj = nn.Linear(d_inner, dim, bias=False)
 
@@ -415,11 +415,11 @@ class EdgeNavMamba(nn.Module):
     patch embedding, before patch merging and before each SSM branch (LiteSS2D's own output norm
     stays LayerNorm); ``delta_activation`` (softplus, as Mamba, or ELU + 1) maps
     the S6 step. Both cost less in onnxruntime; after 2 epochs ELU + 1 kept the strided student's
-    accuracy and BatchNorm did not (README, "Ablations").
+    accuracy and BatchNorm did not (docs/ablations.md).
 
     ``conv_act`` is the activation of the conv layers (stem, conv branches, head; the gate before
     each scan stays SiLU), and ``head_conv`` the head's blocks: depthwise-separable, or dense 3x3
-    convs. ReLU and dense convs are what int8 speeds up in onnxruntime (README, "int8").
+    convs. ReLU and dense convs are what int8 speeds up in onnxruntime (docs/edge.md, "int8").
     """
 
     def __init__(
@@ -585,7 +585,7 @@ def edgenavmamba_student_unshared(pretrained: bool = False, **kwargs) -> EdgeNav
 @register_model
 def edgenavmamba_student_strided(pretrained: bool = False, **kwargs) -> EdgeNavMamba:
     """The student with strided scans in stages 1-3 (EfficientVMamba's ES2D): each token is
-    scanned once instead of four times there. The deployed students build on it (README, "The edge student")."""
+    scanned once instead of four times there. The deployed students build on it (docs/edge.md, "The students")."""
     args = {**_STUDENT, "scan_strides": STRIDED_SCANS, **kwargs}
     return _create_edgenavmamba("edgenavmamba_student_strided", pretrained, **args)
 
@@ -593,7 +593,7 @@ def edgenavmamba_student_strided(pretrained: bool = False, **kwargs) -> EdgeNavM
 @register_model
 def edgenavmamba_student_edge(pretrained: bool = False, **kwargs) -> EdgeNavMamba:
     """Ablation: the strided student with BatchNorm for the feature-map LayerNorms and ELU + 1 for
-    softplus, the cheapest graph in onnxruntime; less accurate after 2 epochs, from BatchNorm (README, "Ablations")."""
+    softplus, the cheapest graph in onnxruntime; less accurate after 2 epochs, from BatchNorm (docs/ablations.md)."""
     args = {**_STUDENT, **_EDGE, **kwargs}
     return _create_edgenavmamba("edgenavmamba_student_edge", pretrained, **args)
 
@@ -601,7 +601,7 @@ def edgenavmamba_student_edge(pretrained: bool = False, **kwargs) -> EdgeNavMamb
 @register_model
 def edgenavmamba_student_hybrid(pretrained: bool = False, **kwargs) -> EdgeNavMamba:
     """The strided student with ELU + 1 and stage 1 conv-only: the edge default
-    (``edgenavmamba/weights/edgenavmamba_student_hybrid.*``; README, "The edge student")."""
+    (``edgenavmamba/weights/edgenavmamba_student_hybrid.*``; docs/edge.md, "The students")."""
     args = {**_STUDENT, **_HYBRID, **kwargs}
     return _create_edgenavmamba("edgenavmamba_student_hybrid", pretrained, **args)
 
@@ -609,7 +609,7 @@ def edgenavmamba_student_hybrid(pretrained: bool = False, **kwargs) -> EdgeNavMa
 @register_model
 def edgenavmamba_student_dense_head(pretrained: bool = False, **kwargs) -> EdgeNavMamba:
     """The hybrid with ReLU and a dense 3x3 head at 48 channels: the student that int8 speeds up
-    (``edgenavmamba/weights/edgenavmamba_student_dense_head.*``; README, "The dense-head student")."""
+    (rebuilt by ``edgenav ablate --only student_hybrid_dense_head``; docs/edge.md, "The dense-head student")."""
     args = {**_STUDENT, **_DENSE_HEAD, **kwargs}
     return _create_edgenavmamba("edgenavmamba_student_dense_head", pretrained, **args)
 
