@@ -104,6 +104,57 @@ def edge(tmp_path_factory: pytest.TempPathFactory) -> SimpleNamespace:
                            actions=actions, boxes=recording.boxes[: len(actions)], goal=info["goal"])  # fmt: skip
 
 
+STACK = 3  # states a stacked policy sees
+
+
+@pytest.fixture(scope="module")
+def stacked(edge) -> SimpleNamespace:
+    """A policy trained (briefly) on a stack of its last STACK states, as ONNX; and the frames of an
+    episode that it drives by the torch path (checkpoint detector in BoxStateWrapper, SB3's
+    VecFrameStack, ``predict(deterministic=True)``), with its observations and actions."""
+    import torch
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack
+
+    from edgenavmamba.envs.navigation import make_goal_env
+    from edgenavmamba.navigation.config import EnvConfig, EvalConfig, MemoryConfig, NavTrainConfig, PPOConfig
+    from edgenavmamba.navigation.providers import CheckpointBoxes
+    from edgenavmamba.navigation.train import export_policy_onnx, load_policy, train_policy
+
+    root = edge.root / "stacked"
+    config = NavTrainConfig(scenario="one_box", total_timesteps=128, n_envs=1, env=EnvConfig((32, 32), 30),
+                            ppo=PPOConfig(batch_size=32, n_steps=64, n_epochs=1), memory=MemoryConfig("stack", STACK),
+                            eval=EvalConfig(episodes=1, every_steps=10**6))  # fmt: skip
+    ppo = load_policy(train_policy(config, root / "run", progress=False))
+    torch.manual_seed(5)  # a brief training turns one way whatever it sees: random actor weights vary the actions
+    with torch.no_grad():
+        for weight in [*ppo.policy.mlp_extractor.policy_net.parameters(), *ppo.policy.action_net.parameters()]:
+            weight.normal_(0.0, 1.0)
+    policy = export_policy_onnx(ppo, root / "policy.onnx")
+
+    recording = Recording(CheckpointBoxes(edge.ckpt, image_size=SIZE))
+    inner = DummyVecEnv([lambda: make_goal_env("three_boxes", image_size=(RENDER, RENDER), provider=recording)])
+    inner.seed(5)
+    inner.set_options({"goal": GOAL_BOX})
+    env = VecFrameStack(inner, STACK)
+    observations, actions = [], []
+    try:
+        observation = env.reset()
+        goal = inner.envs[0].goal
+        for _ in range(STEPS):
+            observations.append(observation[0].copy())
+            actions.append(int(ppo.predict(observation, deterministic=True)[0][0]))
+            observation, _, dones, _ = env.step(np.array(actions[-1:]))
+            if dones[0]:
+                break
+    finally:
+        env.close()
+    folder = root / "frames"
+    folder.mkdir()
+    for i, image in enumerate(recording.images[: len(actions)]):
+        cv2.imwrite(str(folder / f"{i:04d}.png"), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+    return SimpleNamespace(policy=policy, frames=folder, observations=observations, actions=actions, goal=goal)
+
+
 # --------------------------------------------------------------------------------------------
 # parity with the torch path, and the pipeline's API
 # --------------------------------------------------------------------------------------------
@@ -118,6 +169,45 @@ def test_edge_runtime_gives_the_boxes_and_actions_of_the_torch_path(edge) -> Non
     assert results[0].state[15:].tolist() == [0, 0, 0] and results[0].state[12 + edge.goal] == 1
     np.testing.assert_array_equal(results[1].state, box_state(results[1].boxes, edge.goal, results[0].action))
     assert {"preprocess", "detector", "decode", "policy", "total"} == set(results[0].latency_ms)
+
+
+def test_a_stacked_policy_on_the_edge_sees_and_does_what_it_did_in_torch(edge, stacked) -> None:
+    """ONNX + the pipeline's StateStack against the torch path's VecFrameStack, frame by frame."""
+    from edgenavmamba.edge.state import StateStack
+
+    pipeline = EdgePipeline(edge.detector, stacked.policy, goal=stacked.goal)
+    assert (pipeline.policy.memory, pipeline.policy.frames, pipeline.policy.input_size) == ("stack", STACK, 18 * STACK)
+    results = list(pipeline.stream(stacked.frames))
+    assert len(results) == len(stacked.actions) >= 8
+    stack = StateStack(STACK, 18)
+    for result, observation in zip(results, stacked.observations, strict=True):
+        np.testing.assert_allclose(stack.push(result.state), observation, atol=1e-4)
+    assert stacked.observations[0][: 18 * (STACK - 1)].tolist() == [0.0] * 18 * (STACK - 1)  # zero-filled
+    assert [r.action for r in results] == stacked.actions and len(set(stacked.actions)) > 1
+    pipeline.reset()  # a new episode: zero-filled again, so the same actions
+    assert [r.action for r in pipeline.stream(stacked.frames)] == stacked.actions
+
+
+def test_policy_memory_metadata_that_does_not_fit_is_a_one_line_error(edge, stacked, tmp_path: Path, capsys) -> None:
+    from edgenavmamba.edge.policy import METADATA_KEYS
+
+    def with_metadata(name: str, **values: str) -> Path:
+        model = onnx.load(str(stacked.policy))
+        props = {p.key: p.value for p in model.metadata_props} | {METADATA_KEYS[k]: v for k, v in values.items()}
+        del model.metadata_props[:]
+        onnx.helper.set_model_props(model, props)
+        onnx.save(model, str(tmp_path / name))
+        return tmp_path / name
+
+    for policy, error in [
+        (with_metadata("lstm.onnx", kind="lstm"), "lstm.onnx: a policy with memory 'lstm' does not run on the edge"),
+        (with_metadata("two.onnx", frames="2"), "two.onnx: its metadata says 2 stacked state(s) of 18 values, but"),
+        (with_metadata("none.onnx", kind="none"), "none.onnx: its metadata says memory none with 3 stacked state(s)"),
+    ]:
+        args = ["run", "--detector", str(edge.detector), "--policy", str(policy), "--source", str(edge.frames)]
+        assert main(args) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and error in err and "Traceback" not in err
 
 
 def test_run_calls_back_per_frame_and_stops_when_told(edge, tmp_path: Path) -> None:

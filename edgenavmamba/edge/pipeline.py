@@ -6,7 +6,9 @@
 ...     print(result.index, result.action_name, result.latency_ms["total"])
 
 The previous action in the state is the pipeline's own previous action; :meth:`EdgePipeline.reset`
-starts a new episode (no previous action), e.g. when the goal changes.
+starts a new episode (no previous action), e.g. when the goal changes. A policy trained on a stack of
+its last ``k`` states gets them from a :class:`~edgenavmamba.edge.state.StateStack`, zero-filled at
+reset as SB3's ``VecFrameStack`` is in training.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import numpy as np
 from edgenavmamba.edge.detector import OnnxDetector
 from edgenavmamba.edge.policy import OnnxPolicy
 from edgenavmamba.edge.sources import frames
-from edgenavmamba.edge.state import box_state, state_size
+from edgenavmamba.edge.state import StateStack, box_state, state_size
 from edgenavmamba.errors import EdgeNavError
 from edgenavmamba.weights import DEFAULT_DETECTOR, policy_onnx
 
@@ -36,7 +38,7 @@ class FrameResult:
     index: int
     source: str
     boxes: np.ndarray  # (classes, 4) normalised x1 y1 x2 y2, zeros where not detected
-    state: np.ndarray  # (5n + a,)
+    state: np.ndarray  # (5n + a,): this frame's state (a stacked policy is fed the last k of them)
     logits: np.ndarray  # (a,)
     action: int
     action_name: str
@@ -115,6 +117,7 @@ class EdgePipeline:
             )
         self.goal = self.goal_index(goal)
         self.last_action: int | None = None
+        self.history = StateStack(self.policy.frames, self.policy.state_size)
         self._index = 0
 
     @property
@@ -133,10 +136,11 @@ class EdgePipeline:
         return index
 
     def reset(self, goal: str | int | None = None) -> None:
-        """A new episode: forget the previous action (and change the goal if one is given)."""
+        """A new episode: forget the previous action and states (and change the goal if one is given)."""
         if goal is not None:
             self.goal = self.goal_index(goal)
         self.last_action = None
+        self.history.reset()
         self._index = 0
 
     def step(self, image: np.ndarray, source: str = "") -> FrameResult:
@@ -145,7 +149,7 @@ class EdgePipeline:
         boxes, latency = self.detector.timed_boxes(image)
         t1 = time.perf_counter()
         state = box_state(boxes, self.goal, self.last_action, self.policy.num_actions)
-        logits = self.policy.logits(state)
+        logits = self.policy.logits(self.history.push(state))
         action = int(np.argmax(logits))
         t2 = time.perf_counter()
         latency["policy"] = (t2 - t1) * 1e3

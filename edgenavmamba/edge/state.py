@@ -8,7 +8,8 @@ For ``n`` classes and ``a`` actions (here 3 and 3: 18 values), in this order:
 * ``a``: the one-hot previous action, zeros at the start of an episode.
 
 :class:`~edgenavmamba.envs.navigation.BoxStateWrapper` (training, simulation) and the edge pipeline
-both build it with :func:`box_state`.
+both build it with :func:`box_state`. A policy trained on a stack of the last ``k`` states sees them
+through :class:`StateStack`, in evaluation and on the robot alike.
 """
 
 from __future__ import annotations
@@ -40,3 +41,31 @@ def box_state(boxes: np.ndarray, goal: int, last_action: int | None, num_actions
     if last_action is not None:
         last[last_action] = 1.0
     return np.concatenate([boxes.reshape(-1), goal_one_hot, last]).astype(np.float32)
+
+
+class StateStack:
+    """The last ``frames`` states as one ``(frames * size,)`` vector, oldest first: SB3's
+    ``VecFrameStack`` for one env, for a policy trained with ``memory: {kind: stack}``.
+
+    :meth:`reset` zero-fills it (a new episode); :meth:`push` drops the oldest state, appends the
+    newest and returns the stack. The first state of an episode thus follows ``frames - 1`` zero
+    states, as VecFrameStack gives after a reset. With ``frames=1`` the stack is the state itself.
+    """
+
+    def __init__(self, frames: int, size: int) -> None:
+        if frames < 1 or size < 1:
+            raise ValueError(f"a state stack needs frames >= 1 and size >= 1, got {frames} and {size}")
+        self.frames, self.size = frames, size
+        self.values = np.zeros(frames * size, np.float32)
+
+    def reset(self) -> None:
+        self.values[:] = 0.0
+
+    def push(self, state: np.ndarray) -> np.ndarray:
+        """Append one ``(size,)`` state; returns a copy of the ``(frames * size,)`` stack."""
+        state = np.asarray(state, np.float32).reshape(-1)
+        if state.shape != (self.size,):
+            raise ValueError(f"expected a state of {self.size} values, got {state.shape[0]}")
+        self.values[: -self.size] = self.values[self.size :]
+        self.values[-self.size :] = state
+        return self.values.copy()

@@ -1,11 +1,27 @@
-"""Navigation training configs (``configs/nav/*.yaml``), read strictly: an unknown key is an error."""
+"""Navigation training configs (``configs/nav/*.yaml``), read strictly: an unknown key is an error.
+
+The policy's network and memory are two optional sections; without them a config trains the paper's
+memoryless PPO policy (SB3's default ``[64, 64]`` MLP on the 18-value state):
+
+.. code-block:: yaml
+
+    policy: {net_arch: [256, 256]}      # the actor's and the critic's hidden layers
+    memory: {kind: stack, frames: 4}    # the last 4 states, stacked (SB3's VecFrameStack)
+    memory: {kind: lstm, hidden: 64}    # sb3-contrib's RecurrentPPO with a 64-unit LSTM
+"""
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from edgenavmamba.errors import EdgeNavError
 from edgenavmamba.strict_yaml import build_dataclass, load_yaml_file
+
+#: What the policy remembers between steps (see :mod:`edgenavmamba.navigation.memory`).
+MEMORY_KINDS = ("none", "stack", "lstm")
+#: The LSTM's size when ``memory: {kind: lstm}`` gives none (sb3-contrib's default).
+DEFAULT_LSTM_HIDDEN = 64
 
 
 @dataclass
@@ -32,6 +48,31 @@ class PPOConfig:
 
 
 @dataclass
+class PolicyConfig:
+    """The MLP: ``net_arch`` hidden layers for the actor and, separately, the critic (SB3's default)."""
+
+    net_arch: tuple[int, ...] = (64, 64)
+
+
+@dataclass
+class MemoryConfig:
+    """``none`` (the paper), ``stack`` (the last ``frames`` states as one observation) or ``lstm``
+    (RecurrentPPO, an LSTM of ``hidden`` units before the MLP)."""
+
+    kind: str = "none"
+    frames: int | None = None  # stack only: 2 or more
+    hidden: int | None = None  # lstm only (default 64)
+
+    def spec(self) -> dict:
+        """What a trained policy stores about its memory: ``{"kind": ...}`` and its one size."""
+        if self.kind == "stack":
+            return {"kind": "stack", "frames": self.frames}
+        if self.kind == "lstm":
+            return {"kind": "lstm", "hidden": self.hidden or DEFAULT_LSTM_HIDDEN}
+        return {"kind": self.kind}
+
+
+@dataclass
 class EvalConfig:
     episodes: int = 50
     every_steps: int = 25_000
@@ -47,13 +88,36 @@ class NavTrainConfig:
     env: EnvConfig = field(default_factory=EnvConfig)
     oracle: OracleConfig = field(default_factory=OracleConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    memory: MemoryConfig = field(default_factory=MemoryConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
 
     def to_dict(self) -> dict:
         return asdict(self)
 
+    def check(self, where: str = "nav config") -> None:
+        """Values the types allow but training cannot use raise an :class:`EdgeNavError` naming ``where``."""
+        memory, net_arch = self.memory, list(self.policy.net_arch)
+        problem = None
+        if self.n_envs < 1:
+            problem = f"n_envs must be 1 or more, got {self.n_envs}"
+        elif not all(width > 0 for width in net_arch):
+            problem = f"policy: net_arch must list positive layer widths, got {net_arch}"
+        elif memory.kind not in MEMORY_KINDS:
+            problem = f"memory: unknown kind {memory.kind!r}; choose one of {', '.join(MEMORY_KINDS)}"
+        elif memory.kind == "stack" and (memory.frames is None or memory.frames < 2):
+            problem = "memory: kind stack needs frames: K, the number of states stacked (2 or more)"
+        elif memory.frames is not None and memory.kind != "stack":
+            problem = f"memory: frames is for kind stack, not {memory.kind}"
+        elif memory.hidden is not None and (memory.kind != "lstm" or memory.hidden < 1):
+            problem = f"memory: hidden is the LSTM's size (kind lstm, 1 or more), got {memory.hidden}"
+        if problem:
+            raise EdgeNavError(f"{where}: {problem}")
+
 
 def load_nav_config(path: str | Path) -> NavTrainConfig:
     """A config file, or a shipped one by name (``nav/three_boxes.yaml``)."""
     values, path = load_yaml_file(path, folder="nav")
-    return build_dataclass(NavTrainConfig, values, str(path))
+    config = build_dataclass(NavTrainConfig, values, str(path))
+    config.check(str(path))
+    return config

@@ -46,11 +46,14 @@ class EpisodeSetup:
 
     def build(self):
         """``(policy, env)``: the SB3 policy and a :class:`BoxStateWrapper` env with the detector."""
+        from edgenavmamba.edge.state import state_size
         from edgenavmamba.envs.navigation import make_goal_env
+        from edgenavmamba.navigation.memory import check_memory
         from edgenavmamba.navigation.providers import make_provider
         from edgenavmamba.navigation.train import load_policy
 
         policy = load_policy(self.policy)
+        check_memory(policy, self.policy, state_size())  # the env's state, in one line before the env starts
         env = make_goal_env(self.scenario, image_size=(self.image_size,) * 2, provider=make_provider(self.detector))
         return policy, env
 
@@ -62,10 +65,15 @@ def play_episode(policy, env, seed: int, deterministic: bool = True, record: boo
     to the goal (:func:`edgenavmamba.envs.navigation.goal_blocked`).
 
     Sampled actions (``deterministic=False``) draw from torch's generator seeded with ``seed``, so
-    an episode is the same whichever process plays it.
+    an episode is the same whichever process plays it. The policy plays with its memory (a stack of
+    its last states, or its LSTM state) from the episode's start: see
+    :class:`~edgenavmamba.navigation.memory.PolicyActor`.
     """
     import torch
 
+    from edgenavmamba.navigation.memory import PolicyActor
+
+    actor = PolicyActor(policy, env.observation_space.shape[0])
     if not deterministic:
         torch.manual_seed(seed)
     raw, frames = env.unwrapped, [] if record else None
@@ -74,8 +82,7 @@ def play_episode(policy, env, seed: int, deterministic: bool = True, record: boo
     while not done:
         if record:
             frames.append(side_by_side(raw.render_obs(), raw.render_top_view(), env.boxes, env.goal))
-        action, _ = policy.predict(state, deterministic=deterministic)
-        state, _, terminated, truncated, info = env.step(int(action))
+        state, _, terminated, truncated, info = env.step(actor(state, deterministic))
         steps += 1
         done = terminated or truncated
     return info["outcome"], steps, blocked, frames
