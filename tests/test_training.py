@@ -244,6 +244,7 @@ def test_export_callback_writes_files_that_load_and_agree(shapes: Path, tmp_path
         np.testing.assert_allclose(program.module()(image).detach().numpy(), expected, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_ddp_with_two_cpu_processes_and_gloo(shapes: Path, tmp_path: Path) -> None:
     """The same config under Lightning's DDP (how users scale out to GPU clusters)."""
     import shutil
@@ -259,6 +260,7 @@ def test_ddp_with_two_cpu_processes_and_gloo(shapes: Path, tmp_path: Path) -> No
     assert (tmp_path / "runs/teacher/export/edgenavmamba_tiny.onnx").exists()
 
 
+@pytest.mark.slow
 def test_sigkill_mid_epoch_then_resume_ends_like_an_uninterrupted_run(shapes: Path, tmp_path: Path) -> None:
     import csv
     import shutil
