@@ -5,8 +5,8 @@
 
 Each run's curve comes from its TensorBoard event files (``runs/NAME/version_*/events.*``): the
 wall time of every ``val/map50_95`` and ``val/map50`` value, counted from the run's first event and
-summed over resumed versions. When a run's ``study_result.json`` (from ``edgenav ablate``) or
-``--test`` results exist, the final test figure is marked at the end of its curve. The test split
+summed over resumed versions. When a run's ``study_result.json`` (from ``edgenav ablate``) exists,
+its final test figure is marked at the end of its curve. The test split
 is never read during fit, so only the end point is a test figure.
 """
 

@@ -21,14 +21,12 @@ import json
 import subprocess
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from edgenavmamba.errors import EdgeNavError
 from edgenavmamba.strict_yaml import build_dataclass, load_yaml_file
-
-STUDY_KEYS = ("name", "configs", "args", "overrides", "without_callbacks", "seeds", "max_epochs")
 
 
 @dataclass
@@ -100,7 +98,7 @@ def expand_seeds(run: StudyRun) -> list[StudyRun]:
     for seed in run.seeds:
         name = run.name if seed == 0 else f"{run.name}_seed{seed}"
         overrides = {**run.overrides, "seed_everything": seed, "data.init_args.seed": seed}
-        runs.append(StudyRun(name, run.configs, run.args, overrides, run.without_callbacks, [], run.max_epochs))
+        runs.append(replace(run, name=name, overrides=overrides, seeds=[]))
     return runs
 
 
@@ -108,6 +106,8 @@ def expand_seeds(run: StudyRun) -> list[StudyRun]:
 # Training
 # --------------------------------------------------------------------------------------------
 RUNS = Path("runs")  # where the shipped configs' loggers and checkpoints write
+#: Callbacks that write files, and their folder under runs/NAME when a config gives none.
+FOLDER_CALLBACKS = {"ModelCheckpoint": "checkpoints", "ExportCallback": "export"}
 
 
 def run_overlay(run: StudyRun) -> dict:
@@ -118,26 +118,36 @@ def run_overlay(run: StudyRun) -> dict:
 
     trainer: dict[str, Any] = {}
     for config in run.configs:
-        values, _ = load_yaml_file(resolve_config(config))
+        values, path = load_yaml_file(resolve_config(config))
         for key in ("logger", "callbacks"):
             if key in (values.get("trainer") or {}):
-                trainer[key] = values["trainer"][key]
+                entries = values["trainer"][key]
+                entries = [entries] if isinstance(entries, dict) else entries
+                if not isinstance(entries, list) or not all(isinstance(e, dict) and "class_path" in e for e in entries):
+                    raise EdgeNavError(
+                        f"{path}: trainer.{key} must be a list of {{class_path, init_args}} for a study run "
+                        "(the runner names each run's loggers and folders)"
+                    )
+                trainer[key] = entries
     if run.without_callbacks:
         callbacks = trainer.get("callbacks") or []
-        names = {str(c.get("class_path", "")).rsplit(".", 1)[-1] for c in callbacks if isinstance(c, dict)}
+        names = {str(c["class_path"]).rsplit(".", 1)[-1] for c in callbacks}
         missing = sorted(set(run.without_callbacks) - names)
         if missing:
             raise EdgeNavError(f"{run.name}: without_callbacks {missing} are not among its callbacks {sorted(names)}")
         trainer["callbacks"] = [
-            c for c in callbacks if str(c.get("class_path", "")).rsplit(".", 1)[-1] not in run.without_callbacks
+            c for c in callbacks if str(c["class_path"]).rsplit(".", 1)[-1] not in run.without_callbacks
         ]
     folder = RUNS / run.name
-    for entry in (trainer.get("logger") or []) + (trainer.get("callbacks") or []):
-        init_args = entry.setdefault("init_args", {}) if isinstance(entry, dict) else {}
-        if "save_dir" in init_args or "name" in init_args:
-            init_args.update(save_dir=str(RUNS), name=run.name)
-        if init_args.get("dirpath"):
-            init_args["dirpath"] = str(folder / Path(init_args["dirpath"]).name)
+    for entry in trainer.get("logger") or []:
+        entry.setdefault("init_args", {}).update(save_dir=str(RUNS), name=run.name)
+    for entry in trainer.get("callbacks") or []:
+        init_args = entry.setdefault("init_args", {})
+        kind = str(entry["class_path"]).rsplit(".", 1)[-1]
+        if init_args.get("dirpath") or kind in FOLDER_CALLBACKS:
+            init_args["dirpath"] = str(
+                folder / (Path(init_args["dirpath"]).name if init_args.get("dirpath") else FOLDER_CALLBACKS[kind])
+            )
     return {"trainer": trainer} if trainer else {}
 
 
@@ -261,8 +271,8 @@ def measure_run(study: StudyConfig, run: StudyRun) -> dict:
     episodes = {k: v for k, v in asdict(study.navigation).items() if k != "workers"}
     key.update(image_size=image_size, latency_repeats=study.latency_repeats, split=study.split)
     key.update(navigation=episodes if study.navigate else None)
-    policy = navigation_policy(study.navigation)
-    nav_key = {"policy": str(policy), **_file_identity(policy)}
+    policy = navigation_policy(study.navigation) if study.navigate else None
+    nav_key = {"policy": str(policy), **_file_identity(policy)} if policy else None
     cache = folder / "study_result.json"
     try:
         cached = json.loads(cache.read_text())
@@ -345,8 +355,8 @@ def run_study(
     only: list[str] | None = None,
     train: bool = True,
     nav_episodes: int | None = None,
-    out: str | Path = "runs/ablate/ablations.json",
-    plot: str | Path | None = "runs/ablate/ablations.png",
+    out: str | Path = "runs/ablate/{study}.json",
+    plot: str | Path | None = "runs/ablate/{study}.png",
 ) -> Path:
     """Train what is unfinished, measure every finished run, write the table (and the plot).
 
@@ -355,6 +365,8 @@ def run_study(
     from edgenavmamba.measure import repo_relative, write_results
 
     study, path = load_study(config)
+    out = Path(str(out).format(study=path.stem))  # each study its own files by default
+    plot = Path(str(plot).format(study=path.stem)) if plot else None
     if nav_episodes is not None:
         if nav_episodes < 1:
             raise EdgeNavError(f"--nav-episodes must be at least 1, got {nav_episodes}")
@@ -382,12 +394,12 @@ def run_study(
     rows = [rows[r.name] for r in study.runs if r.name in rows]  # in the study's order
     time_side_by_side(study, rows)
     payload = {
-        "benchmark": "ablations",
+        "benchmark": "study",
         "study": repo_relative(str(path)),  # a shipped study resolves to this checkout's absolute path
         "data": study.data,
         "max_epochs": {run.name: max_epochs(study, run) for run in study.runs},
         "precision": study.precision,
-        "navigation": asdict(study.navigation),
+        "navigation": asdict(study.navigation) if study.navigate else None,
         "complete": len(rows) == len(study.runs),
         "not_trained": [r.name for r in study.runs if r.name not in {row["name"] for row in rows}],
         "rows": rows,

@@ -432,13 +432,13 @@ def _add_ablate_args(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--out",
-        default="runs/ablate/ablations.json",
-        help="result file, JSON (default %(default)s; the project's: benchmarks/results/ablations.json)",
+        default="runs/ablate/{study}.json",
+        help="result file, JSON ({study}: the study file's name; the project's: benchmarks/results/ablations.json)",
     )
     parser.add_argument(
         "--plot",
-        default="runs/ablate/ablations.png",
-        help="accuracy-latency plot, '' for none (default %(default)s; the project's: docs/ablations.png)",
+        default="runs/ablate/{study}.png",
+        help="accuracy-latency plot, '' for none ({study}: the study file's name; the project's: docs/ablations.png)",
     )
 
 

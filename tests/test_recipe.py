@@ -178,7 +178,7 @@ def test_the_ema_decay_ramps_up_from_a_plain_copy() -> None:
     averaged, current = torch.zeros(3), torch.ones(3)
     first = ramped_ema(averaged, current, torch.tensor(1), decay=0.998, warmup_steps=300)
     late = ramped_ema(averaged, current, torch.tensor(100_000), decay=0.998, warmup_steps=300)
-    assert float(first[0]) > 0.99 and float(late[0]) == pytest.approx(0.002)
+    assert float(first[0]) > 0.99 and float(late[0]) == pytest.approx(0.002, abs=1e-6)
     with pytest.raises(ValueError, match="decay must be in"):
         WarmupEMA(decay=1.0)
 
@@ -195,13 +195,15 @@ def test_weight_decay_spares_norms_biases_and_the_s6_parameters() -> None:
 
     # The plateau schedule needs no trainer.
     module = DetectorModule(model="edgenavmamba_tiny", optimizer="adamw", weight_decay=0.05, lr_schedule="plateau")
-    names = dict(module.named_trainable_parameters())
-    decayed = {id(p) for n, p in names.items() if p.ndim > 1 and not n.endswith(("A_log", ".D"))}
     optimizer = module.configure_optimizers()["optimizer"]
     assert isinstance(optimizer, torch.optim.AdamW)
-    groups = {g["weight_decay"]: {id(p) for p in g["params"]} for g in optimizer.param_groups}
-    assert groups[0.05] == decayed and not groups[0.0] & decayed
-    assert any(n.endswith("A_log") for n in names)
+    names = {id(p): n for n, p in module.named_parameters()}
+    groups = {g["weight_decay"]: {names[id(p)] for p in g["params"]} for g in optimizer.param_groups}
+    spared, decayed = groups[0.0], groups[0.05]
+    assert not spared & decayed and len(spared | decayed) == len(names)
+    for suffix in ("A_log", ".D", "head.predict.bias", "patch_embed.1.weight"):  # S6, bias, the stem's norm
+        assert any(n.endswith(suffix) for n in spared) and not any(n.endswith(suffix) for n in decayed), suffix
+    assert any(n.endswith("head.predict.weight") for n in decayed) and any("x_proj" in n for n in decayed)
 
 
 # --------------------------------------------------------------------------------------------

@@ -2,8 +2,8 @@
 
 Images are resized to ``image_size`` (default 224) and normalised with ImageNet's mean and std
 (:data:`IMAGENET_MEAN`, :data:`IMAGENET_STD`); exports carry the same values in their model card.
-Training augmentations never change an object's class: horizontal flips, scale / translate and
-modest brightness / contrast, but no hue shift (red must stay red). A box cut by the image edge
+Training augmentations never change an object's class: horizontal flips, scale (0.5-1.5) and
+translate, brightness, contrast and saturation, but no hue shift (red must stay red). A box cut by the image edge
 after a translate keeps its visible part, as the labels do.
 
 Before training, every file is checked (:func:`edgenavmamba.data.yolo.check_dataset`). Problems stop
@@ -21,10 +21,20 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset
 
-from edgenavmamba.data.yolo import DatasetError, Sample, check_dataset, open_dataset, parse_labels, read_image
+from edgenavmamba.data.yolo import (
+    OPTIONAL_SPLITS,
+    SPLITS,
+    DatasetError,
+    Sample,
+    check_dataset,
+    open_dataset,
+    parse_labels,
+    read_image,
+)
 from edgenavmamba.edge.preprocess import IMAGENET_MEAN, IMAGENET_STD
 
 log = logging.getLogger(__name__)
+MAKE_TEST_SPLIT = "make one with edgenav dataset generate (--test-fraction) or add images/test and labels/test"
 
 
 def to_model_input(
@@ -175,14 +185,18 @@ class YoloDataModule(pl.LightningDataModule):
 
     def setup(self, stage: str | None = None) -> None:
         # fit / validate open train and val only: the test split is not even checked then.
-        wanted = ("test",) if stage == "test" else ("train", "val") if stage in ("fit", "validate") else None
+        wanted = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",)}.get(stage or "")
         if self.names and all(self._set(split) is not None for split in wanted or ()):
             return
         dataset = open_dataset(self.data)
         if wanted is not None:
             if "test" in wanted and "test" not in dataset.splits:
-                self.test_dataloader()  # the one-line error that says how to make a test split
+                raise DatasetError(f"{self.data}: no test split; {MAKE_TEST_SPLIT}")
             dataset.splits = {k: v for k, v in dataset.splits.items() if k in wanted}
+            # Problems of the splits left out (an orphan label, an empty folder) are not this stage's.
+            others = [f"/{kind}/{split}/" for split in SPLITS + OPTIONAL_SPLITS if split not in wanted
+                      for kind in ("images", "labels")]  # fmt: skip
+            dataset.problems = [p for p in dataset.problems if not any(o in f"{p.path}/" for o in others)]
         report = check_dataset(dataset)
         bad = {p.path for p in report.problems}
         if report.problems and not self.skip_invalid:
@@ -193,6 +207,7 @@ class YoloDataModule(pl.LightningDataModule):
                 "Fix them (edgenav dataset check lists all) or set data.init_args.skip_invalid: true"
             )
         splits = {}
+        self.skipped = 0
         for split, samples in dataset.splits.items():
             kept = [s for s in samples if s.image not in bad and s.label not in bad]
             self.skipped += len(samples) - len(kept)
@@ -235,8 +250,5 @@ class YoloDataModule(pl.LightningDataModule):
 
     def test_dataloader(self) -> DataLoader:
         if self.test_set is None:
-            raise DatasetError(
-                f"{self.data}: no test split; make one with edgenav dataset generate (--test-fraction) "
-                "or add images/test and labels/test"
-            )
+            raise DatasetError(f"{self.data}: no test split; {MAKE_TEST_SPLIT}")
         return self._loader(self.test_set, shuffle=False)

@@ -57,6 +57,9 @@ def split_indices(config: GenerateConfig) -> dict[str, set[int]]:
     Val takes the first indices of one permutation and test the next ones, so adding a test split
     leaves val as it was and takes its images from train.
     """
+    for name, fraction in (("--val-fraction", config.val_fraction), ("--test-fraction", config.test_fraction)):
+        if not 0 <= fraction < 1:
+            raise EdgeNavError(f"{name} must be in [0, 1), got {fraction}")
     num_val = round(config.num_images * config.val_fraction)
     num_test = round(config.num_images * config.test_fraction)
     if num_val + num_test >= config.num_images:

@@ -69,6 +69,12 @@ def shipped_model(name: str) -> Path | None:
     return None
 
 
+def _has_torch() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("torch") is not None
+
+
 def int8_sibling(path: Path) -> Path:
     """Where ``edgenav export --int8`` puts the int8 copy by convention: ``<stem>_int8.onnx``."""
     return path.with_name(f"{path.stem}_int8{path.suffix}")
@@ -257,7 +263,8 @@ def run_bench(
     models = [Path(m) for m in models or []]
     if not models and not variants:
         models = [shipped_model(name) for name in SHIPPED]
-        models = [m for m in models if m is not None]
+        # On a device without torch, the shipped ONNX files only (a checkpoint needs torch to export).
+        models = [m for m in models if m is not None and (m.suffix == ".onnx" or _has_torch())]
         if not models:
             raise EdgeNavError(
                 f"no shipped detector in {WEIGHTS_DIR} ({', '.join(f'{n}.onnx' for n in SHIPPED)}); pass --models "

@@ -3,7 +3,6 @@ a model card JSON beside it."""
 
 from __future__ import annotations
 
-import math
 from functools import partial
 from pathlib import Path
 
@@ -98,7 +97,7 @@ def export_checkpoint(
 
 def ramped_ema(averaged: Tensor, current: Tensor, num_averaged: Tensor, decay: float, warmup_steps: int) -> Tensor:
     """One EMA step whose decay ramps up with the number of updates (as Ultralytics' ModelEMA)."""
-    ramp = decay * (1 - math.exp(-float(num_averaged) / warmup_steps))
+    ramp = decay * (1 - torch.exp(-num_averaged.to(averaged.dtype) / warmup_steps))  # no host sync on a GPU
     return averaged + (current - averaged) * (1 - ramp)
 
 

@@ -14,6 +14,8 @@ from torchvision.ops import box_iou, complete_box_iou_loss, generalized_box_iou_
 
 #: How cells are matched to ground-truth boxes (see :class:`DetectionLoss`).
 ASSIGNERS = ("centre", "task_aligned")
+#: The least weight of a task-aligned positive's box and class terms.
+MIN_ALIGNED_WEIGHT = 0.1
 #: The box regression losses.
 BOX_LOSSES = {"giou": generalized_box_iou_loss, "ciou": complete_box_iou_loss}
 
@@ -26,6 +28,23 @@ def cell_centres(predictions: Tensor, image_size: tuple[int, int], stride: int =
     return torch.stack(torch.meshgrid(xs, ys, indexing="xy"), dim=-1).reshape(-1, 2)
 
 
+def candidate_cells(centres: Tensor, boxes: Tensor, region: Tensor | None = None) -> Tensor:
+    """``(cells, boxes)``: the cell's centre lies inside the box (and inside ``region``, when given),
+    or it is the box's nearest cell.
+
+    The head regresses distances from the cell centre to the four sides, so only a cell inside a box
+    can draw it exactly; the nearest cell keeps a box smaller than a cell from having none.
+    """
+    cx, cy = centres[:, :1], centres[:, 1:]
+    inside = (cx > boxes[:, 0]) & (cx < boxes[:, 2]) & (cy > boxes[:, 1]) & (cy < boxes[:, 3])
+    if region is not None:
+        inside &= region
+    box_centres = (boxes[:, :2] + boxes[:, 2:]) / 2
+    nearest = ((centres[:, None, :] - box_centres[None]) ** 2).sum(-1).argmin(0)
+    inside[nearest, torch.arange(len(boxes), device=boxes.device)] = True
+    return inside
+
+
 def assign_cells(centres: Tensor, boxes: Tensor, cell_size: Tensor, radius: float = 2.5) -> Tensor:
     """For each cell the index of the ground-truth box it learns from, or -1.
 
@@ -36,35 +55,17 @@ def assign_cells(centres: Tensor, boxes: Tensor, cell_size: Tensor, radius: floa
     assigned = torch.full((len(centres),), -1, dtype=torch.long, device=centres.device)
     if len(boxes) == 0:
         return assigned
-    cx, cy = centres[:, :1], centres[:, 1:]
     box_centres = (boxes[:, :2] + boxes[:, 2:]) / 2
-    inside = (cx > boxes[:, 0]) & (cx < boxes[:, 2]) & (cy > boxes[:, 1]) & (cy < boxes[:, 3])
-    near = ((cx - box_centres[:, 0]).abs() < radius * cell_size[0]) & (
-        (cy - box_centres[:, 1]).abs() < radius * cell_size[1]
+    near = ((centres[:, :1] - box_centres[:, 0]).abs() < radius * cell_size[0]) & (
+        (centres[:, 1:] - box_centres[:, 1]).abs() < radius * cell_size[1]
     )
-    candidates = inside & near  # (cells, boxes)
-    nearest = ((centres[:, None, :] - box_centres[None]) ** 2).sum(-1).argmin(0)  # (boxes,)
-    candidates[nearest, torch.arange(len(boxes), device=boxes.device)] = True
+    candidates = candidate_cells(centres, boxes, near)  # (cells, boxes)
     area = ((boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])).expand(len(centres), -1)
     area = torch.where(candidates, area, torch.full_like(area, float("inf")))
     smallest = area.argmin(1)
     has_box = candidates.any(1)
     assigned[has_box] = smallest[has_box]
     return assigned
-
-
-def candidate_cells(centres: Tensor, boxes: Tensor) -> Tensor:
-    """``(cells, boxes)``: the cell's centre lies inside the box, or it is the box's nearest cell.
-
-    The head regresses distances from the cell centre to the four sides, so only a cell inside a box
-    can draw it exactly; the nearest cell keeps a box smaller than a cell from having none.
-    """
-    cx, cy = centres[:, :1], centres[:, 1:]
-    inside = (cx > boxes[:, 0]) & (cx < boxes[:, 2]) & (cy > boxes[:, 1]) & (cy < boxes[:, 3])
-    box_centres = (boxes[:, :2] + boxes[:, 2:]) / 2
-    nearest = ((centres[:, None, :] - box_centres[None]) ** 2).sum(-1).argmin(0)
-    inside[nearest, torch.arange(len(boxes), device=boxes.device)] = True
-    return inside
 
 
 def task_aligned_assign(
@@ -178,17 +179,19 @@ class DetectionLoss(nn.Module):
                     quality[positive] = box_iou(pred_boxes, gt_boxes).diagonal().clamp(min=0.0)
                 weights.append(torch.ones_like(box_losses[-1]))
             else:
-                weights.append(quality[positive])
+                # A floor: a tiny box whose cells all miss it (alignment 0) still teaches its cells.
+                weights.append(quality[positive].clamp(min=MIN_ALIGNED_WEIGHT))
             obj_target[i, positive] = quality[positive]
+        # Box and class terms: weighted means over positives. Objectness: a sum over all cells per
+        # positive, as in the first release, for either assigner.
+        num_positive = max(sum(len(b) for b in box_losses), 1)
         if box_losses:
             weight = torch.cat(weights)
-            norm = weight.sum().clamp(min=1.0)
-            box_loss = (torch.cat(box_losses) * weight).sum() / norm
-            cls_loss = (torch.cat(cls_losses) * weight).sum() / norm
+            box_loss = (torch.cat(box_losses) * weight).sum() / weight.sum()
+            cls_loss = (torch.cat(cls_losses) * weight).sum() / weight.sum()
         else:
-            norm = predictions.new_tensor(1.0)
             box_loss = cls_loss = predictions.sum() * 0.0
-        obj_loss = F.binary_cross_entropy_with_logits(obj_logits, obj_target, reduction="sum") / norm
+        obj_loss = F.binary_cross_entropy_with_logits(obj_logits, obj_target, reduction="sum") / num_positive
         total = self.box_weight * box_loss + self.obj_weight * obj_loss + self.cls_weight * cls_loss
         return {"loss": total, "box": box_loss.detach(), "obj": obj_loss.detach(), "cls": cls_loss.detach()}
 

@@ -148,8 +148,12 @@ class DetectorModule(pl.LightningModule):
                 optimizer, mode="max", factor=hp.lr_factor, patience=hp.lr_patience
             )
             return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "monitor": "val/map50_95"}}
-        total = max(int(self.trainer.estimated_stepping_batches), 1)
-        warmup = min(int(hp.warmup_epochs * total / max(self.trainer.max_epochs or 1, 1)), total - 1)
+        total = self.trainer.estimated_stepping_batches
+        if not math.isfinite(total):
+            raise EdgeNavError("lr_schedule cosine needs a finite run: set trainer.max_epochs or trainer.max_steps")
+        total = max(int(total), 1)
+        per_epoch = self.trainer.num_training_batches / max(self.trainer.accumulate_grad_batches, 1)
+        warmup = min(int(hp.warmup_epochs * per_epoch), total - 1)
         scheduler = torch.optim.lr_scheduler.LambdaLR(
             optimizer, lambda step: warmup_cosine(step, warmup, total, hp.min_lr_ratio)
         )
@@ -295,7 +299,9 @@ class DistillationModule(DetectorModule):
             lr_schedule, warmup_epochs, min_lr_ratio, assigner, box_loss,
         )  # fmt: skip
         self.save_hyperparameters()
-        teacher = load_detector_checkpoint(resolve_teacher(teacher_checkpoint))
+        resolved = resolve_teacher(teacher_checkpoint)
+        self.hparams["teacher_checkpoint"] = str(resolved)  # the checkpoint records the teacher it used
+        teacher = load_detector_checkpoint(resolved)
         if list(teacher.class_names) != self.class_names:
             raise CheckpointError(
                 f"{teacher_checkpoint}: teacher classes {teacher.class_names} "
