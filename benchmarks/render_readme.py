@@ -374,7 +374,7 @@ def _bench_table(name: str) -> Callable[[], str | None]:
 
 
 def _shipped_accuracy() -> dict[str, dict]:
-    """Val mAP of each shipped ONNX file (the teacher: its checkpoint), by file name, from
+    """Val mAP of each shipped ONNX file (a detector shipped as a checkpoint: that), by file name, from
     ``benchmarks/ship_weights.py``'s results."""
     accuracy = {}
     for path in sorted(RESULTS.glob("shipped_*weights.json")):
@@ -382,8 +382,9 @@ def _shipped_accuracy() -> dict[str, dict]:
         for key, value in record.items():
             if key.endswith("_onnx") and isinstance(value, dict) and "map50" in value:
                 accuracy[Path(value["weights"]).name] = value
-        if isinstance(record.get("teacher_ckpt"), dict):
-            accuracy.setdefault("edgenavmamba_teacher.onnx", record["teacher_ckpt"])
+        for key, value in record.items():  # a detector shipped as a checkpoint is timed from its export
+            if key.endswith("_ckpt") and isinstance(value, dict) and "map50" in value:
+                accuracy.setdefault(Path(value["weights"]).with_suffix(".onnx").name, value)
     return accuracy
 
 
@@ -472,7 +473,6 @@ TABLES: dict[str, Callable[[], str | None]] = {
     "int8_storage": _bench_table("int8_storage_bench"),  # how the int8 file stores its constants
     "int8_selection": _bench_table("int8_selection_bench"),  # which layers int8 pays for
     "nav_throughput": nav_throughput_table,
-    "shipped": _shipped_table("shipped_weights", "student", "edgenavmamba_student"),
     "shipped_strided": _shipped_table("shipped_strided_weights", "strided_student", "edgenavmamba_student_strided"),
     "shipped_strided_elu": _shipped_table(
         "shipped_strided_elu_weights", "strided_elu_student", "edgenavmamba_student_strided_elu"
