@@ -31,7 +31,7 @@ def test_generated_set_is_a_valid_yolo_folder(generated: Path) -> None:
     report = check_dataset(open_dataset(generated))
     assert report.problems == []
     assert report.names == NAMES
-    assert report.images == {"train": 9, "val": 1}
+    assert report.images == {"train": 8, "val": 1, "test": 1}
     summary = json.loads((generated / "generation.json").read_text())
     assert summary["config"]["seed"] == 5 and summary["images_per_s"] > 0
 

@@ -49,6 +49,7 @@ def yolo_to_xyxy(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``class cx cy w h`` rows -> normalised ``x1 y1 x2 y2`` boxes and int class ids."""
     cx, cy, w, h = rows[:, 1], rows[:, 2], rows[:, 3], rows[:, 4]
     boxes = np.stack([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2], axis=1).astype(np.float32)
+    boxes = boxes.clip(0.0, 1.0)  # labels may overshoot the frame by rounding (yolo.EDGE_TOLERANCE)
     return boxes.reshape(-1, 4), rows[:, 0].astype(np.int64)
 
 
@@ -97,7 +98,7 @@ class Augment:
             "labels": torch.from_numpy(labels),
         }
         pixels, target = self.transform(pixels, target)
-        boxes_out = target["boxes"].numpy().reshape(-1, 4) / scale
+        boxes_out = (target["boxes"].numpy().reshape(-1, 4) / scale).clip(0.0, 1.0)  # float rounding at the edge
         return pixels.permute(1, 2, 0).numpy(), boxes_out.astype(np.float32), target["labels"].numpy()
 
 
