@@ -341,6 +341,7 @@ def quantize_int8(
         raise EdgeNavError(f"{model}: already {fp32.precision}; quantize the fp32 export")
     paths = calibration_images(calib_data, num_images)
     out.parent.mkdir(parents=True, exist_ok=True)
+    commit = git_commit()  # before any temporary file lands beside the shipped ones
     pre, tmp, card_tmp = (_temp_path(out.parent, suffix) for suffix in (".pre.onnx", ".onnx", ".json"))
     quiet = logging.getLogger()
     level = quiet.level
@@ -431,7 +432,7 @@ def quantize_int8(
             "max_abs_box_diff_vs_fp32": max(diffs),
             "detected_class_agreement_vs_fp32": agree / total if total else None,
         }
-        card["git_commit"] = git_commit()
+        card["git_commit"] = commit
         write_json_atomic(card_tmp, card)
         os.replace(tmp, out)
         os.replace(card_tmp, card_path(out))
