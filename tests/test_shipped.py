@@ -72,11 +72,13 @@ def test_the_edge_student_onnx_matches_its_checkpoint() -> None:
     np.testing.assert_allclose(session.run(None, {"images": image.numpy()})[0], expected, atol=1e-4)
 
 
+@pytest.mark.slow  # about 45 s: the teacher's ONNX export
 def test_the_teacher_checkpoint_exports_an_onnx_that_matches_it(tmp_path: Path, capsys) -> None:
     out = tmp_path / "teacher.onnx"
-    assert main(["export", "--weights", str(TEACHER_CKPT), "--out", str(out)]) == 0  # parity-checked inside
+    # At 64 px: the same weights, a graph with fewer scan chunks, so the export takes seconds.
+    assert main(["export", "--weights", str(TEACHER_CKPT), "--out", str(out), "--image-size", "64"]) == 0
     module = load_detector_checkpoint(TEACHER_CKPT)
-    image = torch.randn(1, 3, 224, 224, generator=torch.Generator().manual_seed(1))
+    image = torch.randn(1, 3, 64, 64, generator=torch.Generator().manual_seed(1))
     with torch.no_grad():
         expected = module.model(image).numpy()
     session = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
