@@ -3,6 +3,8 @@
 import json
 from pathlib import Path
 
+import pytest
+
 from edgenavmamba.ablate import load_study
 from edgenavmamba.cli import main
 from edgenavmamba.data.generate import GenerateConfig, generate_dataset
@@ -37,6 +39,7 @@ def write_study(folder: Path, data: Path) -> Path:
     return path
 
 
+@pytest.mark.slow  # about 200 s: trains, measures and resumes a whole tiny study
 def test_a_tiny_study_trains_measures_and_resumes(tmp_path: Path, monkeypatch) -> None:
     data = tmp_path / "shapes"
     generate_dataset(data, GenerateConfig(num_images=12, image_size=SIZE, seed=3), workers=1, progress=False)

@@ -10,6 +10,7 @@ from edgenavmamba.export import INPUT_NAME, ExportParityError, export_onnx
 from edgenavmamba.models import create_detector
 
 
+@pytest.mark.slow  # about 60 s: the full-size student's export
 def test_student_exports_to_a_small_static_graph_that_matches_torch(tmp_path: Path) -> None:
     exported = export_onnx(create_detector("edgenavmamba_student"), tmp_path / "student.onnx", (224, 224))
     graph = onnx.load(str(exported.path)).graph
