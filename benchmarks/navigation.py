@@ -15,42 +15,12 @@ import time
 from pathlib import Path
 
 from edgenavmamba.measure import write_results
+from edgenavmamba.navigation.logs import ppo_wall_seconds, training_curve
 from edgenavmamba.navigation.rollout import EpisodeSetup, run_episodes_parallel, write_episode_gif
 from edgenavmamba.navigation.train import load_policy
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"
-
-
-def training_curve(run: Path) -> list[tuple[int, float]]:
-    """SB3's rollout/success_rate against timesteps, from every TensorBoard log of the run (resumes too)."""
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-
-    points: dict[int, float] = {}
-    for events in sorted((run / "logs").rglob("events.out.tfevents.*")):
-        accumulator = EventAccumulator(str(events))
-        accumulator.Reload()
-        if "rollout/success_rate" in accumulator.Tags()["scalars"]:
-            points.update({e.step: e.value for e in accumulator.Scalars("rollout/success_rate")})
-    return sorted(points.items())
-
-
-def ppo_wall_seconds(run: Path) -> float:
-    """Training wall time from the TensorBoard logs (first run and resumes): each log's span of
-    ``time/fps`` events, plus its first rollout (logged when it ends) at that rollout's speed."""
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-
-    total = 0.0
-    for events in (run / "logs").rglob("events.out.tfevents.*"):
-        accumulator = EventAccumulator(str(events))
-        accumulator.Reload()
-        if "time/fps" not in accumulator.Tags()["scalars"]:
-            continue
-        fps = accumulator.Scalars("time/fps")
-        second_step = fps[1].step if len(fps) > 1 else fps[0].step
-        first_rollout = (second_step - fps[0].step) / max(fps[0].value, 1.0)
-        total += fps[-1].wall_time - fps[0].wall_time + first_rollout
-    return total
 
 
 def plot(curves: dict[str, list[tuple[int, float]]], out: Path) -> None:

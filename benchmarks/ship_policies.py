@@ -1,9 +1,11 @@
 """Ship trained navigation policies as package data: SB3 zip plus the action-logits ONNX.
 
     python benchmarks/ship_policies.py --scenarios one_box two_boxes three_boxes
+    python benchmarks/ship_policies.py --policy three_boxes=runs/nav/three_boxes_stack8/policy.zip
 
-Copies ``runs/nav/SCENARIO/policy.zip`` (from ``edgenav navigate train``) to
-``edgenavmamba/weights/ppo_SCENARIO.zip`` and exports its ONNX beside it. Both are written to
+Copies ``runs/nav/SCENARIO/policy.zip`` (from ``edgenav navigate train``), or the zip that
+``--policy SCENARIO=ZIP`` names, to ``edgenavmamba/weights/ppo_SCENARIO.zip`` and exports its ONNX
+beside it. Both are written to
 temporary names and moved into place only when the ONNX argmax agrees with SB3's
 ``predict(deterministic=True)`` on 1,000 random states; a failure ships nothing for that scenario.
 """
@@ -24,21 +26,23 @@ from edgenavmamba.weights import policy_onnx, policy_zip
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def ship(run: Path, scenario: str) -> int:
+def ship(source: Path, scenario: str) -> int:
     import onnxruntime as ort
 
-    model = load_policy(run / "policy.zip")
+    model = load_policy(source)
     with atomic_output(policy_zip(scenario)) as zip_tmp, atomic_output(policy_onnx(scenario)) as onnx_tmp:
-        shutil.copyfile(run / "policy.zip", zip_tmp)
+        shutil.copyfile(source, zip_tmp)
         export_policy_onnx(model, onnx_tmp)
         session = ort.InferenceSession(str(onnx_tmp), providers=["CPUExecutionProvider"])
-        states = np.random.default_rng(0).uniform(0, 1, (1000, 18)).astype(np.float32)
+        size = model.observation_space.shape[0]  # 18, or 18 per state of a stack
+        states = np.random.default_rng(0).uniform(0, 1, (1000, size)).astype(np.float32)
         onnx_actions = np.array([session.run(None, {"state": state[None]})[0].argmax() for state in states])
         disagree = int((onnx_actions != model.predict(states, deterministic=True)[0]).sum())
         if disagree:
             print(f"{scenario}: ONNX and SB3 disagree on {disagree} of {len(states)} states; not shipped")
             raise SystemExit(1)
-    print(f"{scenario}: shipped {policy_zip(scenario).name} ({model.num_timesteps:,} timesteps) and its ONNX")
+    steps = f"{model.num_timesteps:,} timesteps"
+    print(f"{scenario}: shipped {source} as {policy_zip(scenario).name} ({steps}) and its ONNX")
     return 0
 
 
@@ -46,9 +50,11 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenarios", nargs="+", default=["one_box", "two_boxes", "three_boxes"])
     parser.add_argument("--runs", type=Path, default=ROOT / "runs" / "nav")
+    parser.add_argument("--policy", nargs="+", default=[], metavar="SCENARIO=ZIP", help="ship this zip instead")
     args = parser.parse_args()
-    for scenario in args.scenarios:
-        ship(args.runs / scenario, scenario)
+    chosen = dict(item.split("=", 1) for item in args.policy)
+    for scenario in chosen or args.scenarios:
+        ship(Path(chosen.get(scenario, args.runs / scenario / "policy.zip")), scenario)
     return 0
 
 

@@ -478,6 +478,10 @@ def _add_navigate_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--stochastic", action="store_true", help="sample actions (seeded per episode) instead of the argmax"
     )
+    parser.add_argument(
+        "--wrong-box-ends", choices=["reach", "contact"], default="reach",
+        help="a wrong box ends an episode at the goal's reach radius (the paper) or only on contact",
+    )  # fmt: skip
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--config", default=None, help="train: a nav config (default nav/SCENARIO.yaml)")
     parser.add_argument("--out", default=None, help="train: output folder (default runs/nav/SCENARIO)")
@@ -515,10 +519,11 @@ def _run_navigate(args: argparse.Namespace) -> int:
         return 0
     detector = args.detector or f"onnx:{DEFAULT_DETECTOR}"
     size = args.image_size or (96 if detector == "oracle" else 224)
-    setup = EpisodeSetup(str(policy_path), args.scenario, detector, size)
+    setup = EpisodeSetup(str(policy_path), args.scenario, detector, size, args.wrong_box_ends)
     result = run_episodes_parallel(setup, args.episodes, args.seed, args.workers, args.video,
                                    deterministic=not args.stochastic)  # fmt: skip
-    result = {"scenario": args.scenario, "detector": detector, "stochastic": args.stochastic, **result}
+    result = {"scenario": args.scenario, "detector": detector, "stochastic": args.stochastic,
+              "wrong_box_ends": args.wrong_box_ends, **result}  # fmt: skip
     if args.json:
         print(json.dumps(result, indent=2))
     else:

@@ -61,11 +61,11 @@ def edge(tmp_path_factory: pytest.TempPathFactory) -> SimpleNamespace:
     and ONNX export; the shipped policy as ONNX; and the frames of an episode run by the torch path
     (checkpoint detector in BoxStateWrapper, SB3 ``predict(deterministic=True)``), with its actions."""
     import torch
-    from stable_baselines3 import PPO
 
     from edgenavmamba.envs.navigation import make_goal_env
+    from edgenavmamba.navigation.memory import PolicyActor
     from edgenavmamba.navigation.providers import CheckpointBoxes
-    from edgenavmamba.navigation.train import export_policy_onnx
+    from edgenavmamba.navigation.train import export_policy_onnx, load_policy
     from edgenavmamba.training import DetectorModule
 
     root = tmp_path_factory.mktemp("edge")
@@ -78,8 +78,9 @@ def edge(tmp_path_factory: pytest.TempPathFactory) -> SimpleNamespace:
     torch.save({"state_dict": module.state_dict(), "hyper_parameters": dict(module.hparams)}, ckpt)
     detector = root / "tiny.onnx"
     assert main(["export", "--weights", str(ckpt), "--out", str(detector), "--image-size", str(SIZE)]) == 0
-    ppo = PPO.load(SHIPPED_POLICY, device="cpu")
+    ppo = load_policy(SHIPPED_POLICY)
     policy = export_policy_onnx(ppo, root / "policy.onnx")
+    actor = PolicyActor(ppo)  # with the shipped policy's memory, whatever it is
 
     recording = Recording(CheckpointBoxes(ckpt, image_size=SIZE))
     env = make_goal_env("three_boxes", image_size=(RENDER, RENDER), provider=recording)
@@ -87,7 +88,7 @@ def edge(tmp_path_factory: pytest.TempPathFactory) -> SimpleNamespace:
     try:
         state, info = env.reset(seed=5, options={"goal": GOAL_BOX})
         for _ in range(STEPS):
-            action = int(ppo.predict(state, deterministic=True)[0])
+            action = actor(state, deterministic=True)
             actions.append(action)
             state, _, terminated, truncated, _ = env.step(action)
             if terminated or truncated:

@@ -230,3 +230,36 @@ def test_reset_info_says_whether_the_straight_walk_to_the_goal_is_blocked(env, o
         if terminated or truncated:
             break
     assert info["outcome"] == outcome and info["goal_blocked"] is blocked
+
+
+def test_with_contact_rules_a_wrong_box_is_passed_within_reach_and_ends_the_episode_on_touch() -> None:
+    env = GoalBoxEnv("three_boxes", image_size=(32, 32), room_size=(8.0, 8.0), wrong_box_ends="contact")
+    try:
+        contact = 0.4 + math.hypot(0.4, 0.4)  # agent radius + box radius: MiniWorld's collision
+        # The wrong box's centre 1.05 m beside the walk: within the paper's reach, clear of contact.
+        arrange(env, only(wrong_box=-2.0), (1.0, 4.0), 0.0, [(0, (7.0, 4.0)), (1, (4.0, 5.05))], goal=0)
+        for _ in range(60):
+            _, _, terminated, truncated, info = env.step(FORWARD)
+            if terminated or truncated:
+                break
+        assert info["outcome"] == "goal"
+        # Head on: the move that would touch the box is refused, and that ends the episode.
+        arrange(env, only(wrong_box=-2.0), (4.0 - contact - 0.1, 4.0), 0.0, [(0, (1.0, 7.0)), (1, (4.0, 4.0))])
+        _, reward, terminated, _, info = env.step(FORWARD)
+        assert terminated and info["outcome"] == "wrong_box" and reward == pytest.approx(-2.0)
+        # The goal is still reached at its reach radius.
+        arrange(env, only(goal=10.0), (4.0 - REACH - 0.1, 4.0), 0.0, [(0, (4.0, 4.0)), (1, (1.0, 1.0))])
+        assert env.step(FORWARD)[4]["outcome"] == "goal"
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="wrong_box_ends"):
+        GoalBoxEnv("one_box", wrong_box_ends="touch")
+
+
+def test_oracle_misses_boxes_by_their_side_like_a_detector() -> None:
+    oracle = OracleBoxes(dropout=0.0, miss_by_side=[(16, 1.0), (32, 0.5)], seed=0)
+    small, medium, large = (0.1, 0.1, 0.15, 0.15), (0.1, 0.1, 0.2, 0.2), (0.1, 0.1, 0.5, 0.5)  # 11, 22, 90 px
+    assert [oracle.miss_probability(np.array(b)) for b in (small, medium, large)] == [1.0, 0.5, 0.0]
+    kept = [oracle(None, {"boxes": [(0, *small), (1, *medium), (2, *large)]}).any(axis=1) for _ in range(400)]
+    kept = np.array(kept).mean(axis=0)
+    assert kept[0] == 0.0 and 0.4 < kept[1] < 0.6 and kept[2] == 1.0

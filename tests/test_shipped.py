@@ -91,7 +91,7 @@ def test_each_policy_onnx_chooses_the_actions_of_its_zip(scenario: str) -> None:
 
     model = load_policy(policy_zip(scenario))
     session = ort.InferenceSession(str(policy_onnx(scenario)), providers=["CPUExecutionProvider"])
-    states = np.random.default_rng(0).uniform(0, 1, (200, 18)).astype(np.float32)
+    states = np.random.default_rng(0).uniform(0, 1, (200, model.observation_space.shape[0])).astype(np.float32)
     logits = np.concatenate([session.run(None, {session.get_inputs()[0].name: s[None]})[0] for s in states])
     np.testing.assert_array_equal(logits.argmax(-1), model.predict(states, deterministic=True)[0])
 

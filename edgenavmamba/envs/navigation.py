@@ -25,6 +25,7 @@ from gymnasium import spaces
 from edgenavmamba.edge.state import ACTIONS, box_state
 from edgenavmamba.envs.labels import visible_boxes
 from edgenavmamba.envs.scene import CLASS_NAMES, BoxRoomEnv, BoxSpec, SceneSpec
+from edgenavmamba.navigation.config import WRONG_BOX_ENDS
 
 SCENARIOS = {"one_box": 1, "two_boxes": 2, "three_boxes": 3}
 LEFT, RIGHT, FORWARD = range(3)
@@ -97,6 +98,9 @@ class GoalBoxEnv(BoxRoomEnv):
         min_start_distance: the agent starts this far beyond reach of every box when the room allows
             (else at the freest of 200 random poses); never within reach.
         forward_step, turn_step: metres and degrees per action (MiniWorld's defaults).
+        wrong_box_ends: ``"reach"`` (the paper): a wrong box ends the episode at the same reach radius
+            as the goal; ``"contact"``: only when a forward move touches it (MiniWorld's collision,
+            ``agent radius + box radius``). The goal is reached at its reach radius either way.
         domain_rand: MiniWorld's domain randomization.
     """
 
@@ -113,13 +117,16 @@ class GoalBoxEnv(BoxRoomEnv):
         min_start_distance: float = 1.0,
         forward_step: float = 0.15,
         turn_step: float = 15.0,
+        wrong_box_ends: str = "reach",
         domain_rand: bool = False,
         rewards: Rewards = Rewards(),
         render_mode: str | None = None,
     ) -> None:
         if scenario not in SCENARIOS:
             raise ValueError(f"unknown scenario {scenario!r}; choose one of {', '.join(SCENARIOS)}")
-        self.scenario, self.num_boxes = scenario, SCENARIOS[scenario]
+        if wrong_box_ends not in WRONG_BOX_ENDS:
+            raise ValueError(f"wrong_box_ends must be one of {', '.join(WRONG_BOX_ENDS)}, got {wrong_box_ends!r}")
+        self.scenario, self.num_boxes, self.wrong_box_ends = scenario, SCENARIOS[scenario], wrong_box_ends
         self.room_size, self.box_size, self.reach_margin = room_size, box_size, reach_margin
         self.min_start_distance, self.forward_step, self.turn_step = min_start_distance, forward_step, turn_step
         self.rewards = rewards
@@ -158,8 +165,15 @@ class GoalBoxEnv(BoxRoomEnv):
         self.place_agent(pos=best_pos, dir=best_dir)
 
     def reach_radius(self, box) -> float:
-        """The box is reached (success or failure) when the agent's centre is this close to its centre."""
+        """The box is reached when the agent's centre is this close to its centre: the goal always, a
+        wrong box only when ``wrong_box_ends="reach"`` (else it ends the episode on contact)."""
         return self.agent.radius + box.radius + self.reach_margin
+
+    def _ends_episode_at(self, box) -> float:
+        """The distance between centres at which this box ends the episode."""
+        if box is self.goal_box or self.wrong_box_ends == "reach":
+            return self.reach_radius(box)
+        return self.agent.radius + box.radius  # MiniWorld blocks the move here
 
     def _gap(self, box) -> float:
         """Distance beyond the reach threshold (negative once the box is reached)."""
@@ -189,7 +203,7 @@ class GoalBoxEnv(BoxRoomEnv):
             self.agent.pos[[0, 2]],
             self.goal_box.pos[[0, 2]],
             [box.pos[[0, 2]] for box in others],
-            [self.reach_radius(box) for box in others],
+            [self._ends_episode_at(box) for box in others],
             goal_radius=self.reach_radius(self.goal_box),
         )
         return obs, self._info(outcome=None)
@@ -202,7 +216,10 @@ class GoalBoxEnv(BoxRoomEnv):
         reward, outcome = self.rewards.step, None
         if action == FORWARD:
             if not self.move_agent(self.forward_step, 0.0):
-                outcome = "wall"  # boxes are reached before they can block a move
+                # With wrong_box_ends="reach", boxes are reached before they can block a move.
+                blocker = self.intersect(self.agent, self.agent.pos + self.agent.dir_vec * self.forward_step,
+                                         self.agent.radius)  # fmt: skip
+                outcome = "wrong_box" if any(blocker is box for box in self.boxes) else "wall"
         else:
             self.turn_agent(self.turn_step if action == LEFT else -self.turn_step)
             if self.last_action == OPPOSITE[action]:
@@ -210,8 +227,8 @@ class GoalBoxEnv(BoxRoomEnv):
         distance = self._distance(self.goal_box)
         reward += self.rewards.distance_scale * (self.goal_distance - distance)
         self.goal_distance = distance
-        reached = [i for i, box in enumerate(self.boxes) if self._gap(box) <= 0]
-        if reached:
+        reached = [i for i, box in enumerate(self.boxes) if self._distance(box) <= self._ends_episode_at(box)]
+        if reached and outcome is None:
             outcome = "goal" if self.goal_index in reached else "wrong_box"
         if outcome is not None:
             reward += {"goal": self.rewards.goal, "wrong_box": self.rewards.wrong_box, "wall": self.rewards.wall}[
@@ -250,6 +267,8 @@ class GoalBoxEnv(BoxRoomEnv):
 # --------------------------------------------------------------------------------------------
 # Box providers and the state wrapper
 # --------------------------------------------------------------------------------------------
+#: The detector's input side, at which :class:`OracleBoxes` measures a box for ``miss_by_side``.
+SIDE_REFERENCE_PX = 224
 BoxProvider = Callable[[np.ndarray, dict], np.ndarray]
 """``(image, info) -> (num_classes, 4)`` normalised ``x1 y1 x2 y2``, zeros where not detected."""
 
@@ -260,14 +279,30 @@ class OracleBoxes:
     Args:
         noise_std: Gaussian noise on each coordinate (fraction of the image).
         dropout: probability that a visible box is reported missing.
+        miss_by_side: a detector's misses by box size: ``[[side, p], ...]``, sorted by side; a box
+            whose side (``sqrt(w * h)`` at :data:`SIDE_REFERENCE_PX`) is under ``side`` is missed with
+            probability ``p`` (the first row that fits; larger boxes fall back to ``dropout``).
         seed: seeds the noise.
     """
 
     needs_image = False  # it reads ``info["boxes"]``, so the env may skip its RGB render
 
-    def __init__(self, num_classes: int = len(CLASS_NAMES), noise_std: float = 0.0, dropout: float = 0.0, seed=None):
+    def __init__(
+        self,
+        num_classes: int = len(CLASS_NAMES),
+        noise_std: float = 0.0,
+        dropout: float = 0.0,
+        miss_by_side: Sequence[Sequence[float]] = (),
+        seed=None,
+    ) -> None:
         self.num_classes, self.noise_std, self.dropout = num_classes, noise_std, dropout
+        self.miss_by_side = [(float(side), float(p)) for side, p in miss_by_side]
         self.rng = np.random.default_rng(seed)
+
+    def miss_probability(self, box: np.ndarray) -> float:
+        """How likely this box (normalised ``x1 y1 x2 y2``) is reported missing."""
+        side = math.sqrt(max(box[2] - box[0], 0.0) * max(box[3] - box[1], 0.0)) * SIDE_REFERENCE_PX
+        return next((p for limit, p in self.miss_by_side if side < limit), self.dropout)
 
     def __call__(self, image: np.ndarray, info: dict) -> np.ndarray:
         state = np.zeros((self.num_classes, 4), np.float32)
@@ -278,7 +313,8 @@ class OracleBoxes:
                 best_area[class_id] = area
                 state[class_id] = (x1, y1, x2, y2)
         for class_id in np.nonzero(best_area)[0]:
-            if self.dropout and self.rng.uniform() < self.dropout:
+            miss = self.miss_probability(state[class_id])
+            if miss and self.rng.uniform() < miss:
                 state[class_id] = 0.0
             elif self.noise_std:
                 # Rows (x1, y1) and (x2, y2), sorted per column: still x1 <= x2 and y1 <= y2.

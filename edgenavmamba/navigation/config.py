@@ -20,6 +20,8 @@ from edgenavmamba.strict_yaml import build_dataclass, load_yaml_file
 
 #: What the policy remembers between steps (see :mod:`edgenavmamba.navigation.memory`).
 MEMORY_KINDS = ("none", "stack", "lstm")
+#: What ends an episode at a wrong box (:class:`edgenavmamba.envs.navigation.GoalBoxEnv`).
+WRONG_BOX_ENDS = ("reach", "contact")
 #: The LSTM's size when ``memory: {kind: lstm}`` gives none (sb3-contrib's default).
 DEFAULT_LSTM_HIDDEN = 64
 
@@ -28,12 +30,17 @@ DEFAULT_LSTM_HIDDEN = 64
 class EnvConfig:
     image_size: tuple[int, int] = (96, 96)
     max_episode_steps: int = 400
+    wrong_box_ends: str = "reach"  # "contact": a wrong box ends the episode only when touched
 
 
 @dataclass
 class OracleConfig:
+    """Box noise in training. ``miss_by_side: [[16, 0.44], [32, 0.06]]`` misses boxes under 16 px
+    (at 224 px) 44% of the time and boxes of 16-32 px 6%, like a detector's recall by box size."""
+
     noise_std: float = 0.0
     dropout: float = 0.0
+    miss_by_side: tuple[tuple[float, float], ...] = ()
 
 
 @dataclass
@@ -76,7 +83,7 @@ class MemoryConfig:
 class EvalConfig:
     episodes: int = 50
     every_steps: int = 25_000
-    seed: int = 100_000
+    seed: int = 50_000  # validation episodes (model selection); reports play 100_000 on
 
 
 @dataclass
@@ -99,8 +106,13 @@ class NavTrainConfig:
         """Values the types allow but training cannot use raise an :class:`EdgeNavError` naming ``where``."""
         memory, net_arch = self.memory, list(self.policy.net_arch)
         problem = None
+        sides = [row[0] for row in self.oracle.miss_by_side]
         if self.n_envs < 1:
             problem = f"n_envs must be 1 or more, got {self.n_envs}"
+        elif self.env.wrong_box_ends not in WRONG_BOX_ENDS:
+            problem = f"env: wrong_box_ends must be one of {', '.join(WRONG_BOX_ENDS)}, got {self.env.wrong_box_ends!r}"
+        elif any(len(row) != 2 or not 0 <= row[1] <= 1 for row in self.oracle.miss_by_side) or sides != sorted(sides):
+            problem = "oracle: miss_by_side lists [side_px, probability] rows, sides ascending, probabilities in [0, 1]"
         elif not all(width > 0 for width in net_arch):
             problem = f"policy: net_arch must list positive layer widths, got {net_arch}"
         elif memory.kind not in MEMORY_KINDS:

@@ -43,6 +43,7 @@ class EpisodeSetup:
     scenario: str = "three_boxes"
     detector: str = "oracle"  # oracle, onnx:PATH or ckpt:PATH
     image_size: int = 96
+    wrong_box_ends: str = "reach"  # or "contact": see GoalBoxEnv
 
     def build(self):
         """``(policy, env)``: the SB3 policy and a :class:`BoxStateWrapper` env with the detector."""
@@ -54,7 +55,8 @@ class EpisodeSetup:
 
         policy = load_policy(self.policy)
         check_memory(policy, self.policy, state_size())  # the env's state, in one line before the env starts
-        env = make_goal_env(self.scenario, image_size=(self.image_size,) * 2, provider=make_provider(self.detector))
+        env = make_goal_env(self.scenario, image_size=(self.image_size,) * 2, wrong_box_ends=self.wrong_box_ends,
+                            provider=make_provider(self.detector))  # fmt: skip
         return policy, env
 
 

@@ -28,11 +28,12 @@ def env_factory(config: NavTrainConfig, seed_offset: int = 0):
 
     def make():
         provider = OracleBoxes(noise_std=config.oracle.noise_std, dropout=config.oracle.dropout,
-                               seed=config.seed + seed_offset)  # fmt: skip
+                               miss_by_side=config.oracle.miss_by_side, seed=config.seed + seed_offset)  # fmt: skip
         return make_goal_env(
             config.scenario,
             image_size=tuple(config.env.image_size),
             max_episode_steps=config.env.max_episode_steps,
+            wrong_box_ends=config.env.wrong_box_ends,
             provider=provider,
         )
 

@@ -21,4 +21,4 @@ ppo:
 eval:
   episodes: 50
   every_steps: 25000
-  seed: 100000              # held-out seeds: training episodes use seeds from 'seed'
+  seed: 50000               # validation seeds (model selection); reports use 100000 on (edgenav navigate)

@@ -1,0 +1,55 @@
+"""What a navigation training run (``edgenav navigate train --out RUN``) logged: its success curve,
+its PPO wall time and its checkpoints, read back for reports.
+
+A resumed run writes a second TensorBoard log beside the first (``logs/resumed_at_N``); every
+reader here merges them.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def _scalars(run: Path, tag: str) -> list[list]:
+    """Each TensorBoard log's events of ``tag`` (one list per log file)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    found = []
+    for events in sorted((Path(run) / "logs").rglob("events.out.tfevents.*")):
+        accumulator = EventAccumulator(str(events))
+        accumulator.Reload()
+        if tag in accumulator.Tags()["scalars"]:
+            found.append(accumulator.Scalars(tag))
+    return found
+
+
+def training_curve(run: str | Path, until: int | None = None) -> list[tuple[int, float]]:
+    """SB3's ``rollout/success_rate`` (the last 100 training episodes) against timesteps."""
+    points = {e.step: e.value for events in _scalars(Path(run), "rollout/success_rate") for e in events}
+    return sorted((step, value) for step, value in points.items() if until is None or step <= until)
+
+
+def ppo_wall_seconds(run: str | Path, until: int | None = None) -> float:
+    """Training wall time up to ``until`` timesteps (default: all): each log's span of ``time/fps``
+    events, plus its first rollout (logged when it ends) at that rollout's speed."""
+    total = 0.0
+    for fps in _scalars(Path(run), "time/fps"):
+        fps = [e for e in fps if until is None or e.step <= until]
+        if not fps:
+            continue
+        second_step = fps[1].step if len(fps) > 1 else fps[0].step
+        first_rollout = (second_step - fps[0].step) / max(fps[0].value, 1.0)
+        total += fps[-1].wall_time - fps[0].wall_time + first_rollout
+    return total
+
+
+def checkpoint_at(run: str | Path, timesteps: int) -> Path:
+    """The run's first checkpoint at or past ``timesteps`` (``checkpoints/ppo_N_steps.zip``)."""
+    from edgenavmamba.errors import EdgeNavError
+
+    found = sorted((Path(run) / "checkpoints").glob("ppo_*_steps.zip"), key=lambda p: int(p.stem.split("_")[1]))
+    for path in found:
+        if int(path.stem.split("_")[1]) >= timesteps:
+            return path
+    last = found[-1].name if found else "none"
+    raise EdgeNavError(f"{run}: no checkpoint at {timesteps:,} timesteps or later (last: {last}); train longer")
