@@ -26,7 +26,7 @@ from pathlib import Path
 
 from edgenavmamba.errors import EdgeNavError
 from edgenavmamba.evaluate import evaluate
-from edgenavmamba.measure import write_results
+from edgenavmamba.measure import git_commit, write_results
 from edgenavmamba.training.callbacks import export_checkpoint
 from edgenavmamba.weights import WEIGHTS_DIR
 
@@ -57,6 +57,7 @@ def _shipped_path(result: dict) -> dict:
 
 def ship(args: argparse.Namespace) -> int:
     given = {key: getattr(args, key) for key in SHIPPED_AS if getattr(args, key) is not None}
+    commit = git_commit()  # before anything lands beside the shipped files
     # Everything is written beside the shipped files first and moved in only once it checks out.
     staging = Path(tempfile.mkdtemp(prefix=".staging.", dir=WEIGHTS_DIR))
     checks: dict[str, dict] = {}
@@ -108,7 +109,7 @@ def ship(args: argparse.Namespace) -> int:
                   f"|d mAP@0.5:0.95| {check['abs_difference']['map50_95']:.4f}")  # fmt: skip
     if "student_abs_difference" in payload:  # the layout the README's table reads
         payload["abs_difference"] = payload.pop("student_abs_difference")
-    write_results(args.out, payload)
+    write_results(args.out, payload, commit=commit)
     print(f"wrote {args.out}" + ("" if within else "; a student is outside the tolerance, nothing shipped"))
     return 0 if within else 1
 

@@ -167,18 +167,24 @@ def recorded_command(argv: Sequence[str] | None = None, root: str | os.PathLike 
     root = Path(repo_root() if root is None else root)
     program = argv[0] if argv and argv[0] else "python"
     # A console script's absolute path (the venv's bin/edgenav) says only where this checkout lives.
-    is_script = program.endswith(".py") or program == "-c"
+    if program == "-c":  # Python keeps no copy of the code: say so rather than record a command that cannot rerun
+        return shlex.join(["python", "-c", "<inline code, not recorded>", *argv[1:]])
+    is_script = program.endswith(".py")
     head = ["python", repo_relative(program, root)] if is_script else [Path(program).name]
     return shlex.join([*head, *(repo_relative(arg, root) for arg in argv[1:])])
 
 
-def write_results(path: str | os.PathLike, payload: dict) -> Path:
-    """Write ``payload`` with provenance to ``path`` atomically (a crash never leaves half a file)."""
+def write_results(path: str | os.PathLike, payload: dict, commit: str | None = None) -> Path:
+    """Write ``payload`` with provenance to ``path`` atomically (a crash never leaves half a file).
+
+    ``commit`` (default: :func:`git_commit` now) is for scripts that change tracked files, such as
+    shipping weights: they read the commit before they write anything.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     record = {
         "command": recorded_command(),
-        "commit": git_commit(),
+        "commit": commit or git_commit(),
         "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
         "machine": machine_info(),
         **payload,

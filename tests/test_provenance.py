@@ -49,6 +49,7 @@ def test_recorded_commands_are_relative_to_the_repository(tmp_path: Path) -> Non
     assert recorded_command(["benchmarks/scan.py", "--name", "two words"], root) == (
         "python benchmarks/scan.py --name 'two words'"
     )
+    assert recorded_command(["-c", "--flag"], root) == "python -c '<inline code, not recorded>' --flag"
     assert repo_relative(str(root), root) == "."
     assert repo_relative(f"{root}2/x.onnx", root) == f"{root}2/x.onnx"  # a sibling folder is outside
 
@@ -59,6 +60,8 @@ def test_result_files_record_the_command_as_typed_in_the_repository(tmp_path: Pa
     monkeypatch.setattr(sys, "argv", argv)
     record = json.loads(write_results(tmp_path / "r.json", {"rows": []}).read_text())
     assert record["command"] == "edgenav bench --models edgenavmamba/weights/x.onnx"
+    pinned = json.loads(write_results(tmp_path / "s.json", {"rows": []}, commit="abc123").read_text())
+    assert pinned["commit"] == "abc123"  # read by a script before it changed tracked files
 
 
 @pytest.mark.parametrize(
