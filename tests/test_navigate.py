@@ -172,3 +172,26 @@ def test_every_command_defaults_to_one_detector() -> None:
     helps = [a.help for name in ("navigate", "evaluate", "run") for a in commands[name]._actions]
     helps += [a.help for a in predict_parser()._actions]
     assert sum(DEFAULT_DETECTOR.name in (h or "") for h in helps) == 4
+
+
+def test_the_run_logs_give_the_curve_wall_time_and_checkpoints_for_reports(policy: Path) -> None:
+    from edgenavmamba.errors import EdgeNavError
+    from edgenavmamba.navigation.logs import checkpoint_at, ppo_wall_seconds, training_curve
+
+    steps = [step for step, _ in training_curve(policy)]
+    assert steps == sorted(steps) and steps[-1] >= 256
+    assert all(step <= 128 for step, _ in training_curve(policy, until=128))
+    assert 0 < ppo_wall_seconds(policy, until=128) <= ppo_wall_seconds(policy)
+    assert checkpoint_at(policy, 1).name == "ppo_128_steps.zip"
+    with pytest.raises(EdgeNavError, match="no checkpoint at 1,000,000"):
+        checkpoint_at(policy, 1_000_000)
+
+
+def test_every_shipped_nav_config_loads() -> None:
+    from edgenavmamba.navigation.config import load_nav_config
+    from edgenavmamba.strict_yaml import CONFIG_DIR
+
+    configs = sorted((CONFIG_DIR / "nav").rglob("*.yaml"))
+    assert len(configs) >= 7
+    for path in configs:
+        load_nav_config(path).check(str(path))

@@ -33,13 +33,12 @@ def ppo_wall_seconds(run: str | Path, until: int | None = None) -> float:
     """Training wall time up to ``until`` timesteps (default: all): each log's span of ``time/fps``
     events, plus its first rollout (logged when it ends) at that rollout's speed."""
     total = 0.0
-    for fps in _scalars(Path(run), "time/fps"):
-        fps = [e for e in fps if until is None or e.step <= until]
+    for logged in _scalars(Path(run), "time/fps"):
+        fps = [e for e in logged if until is None or e.step <= until]
         if not fps:
             continue
-        second_step = fps[1].step if len(fps) > 1 else fps[0].step
-        first_rollout = (second_step - fps[0].step) / max(fps[0].value, 1.0)
-        total += fps[-1].wall_time - fps[0].wall_time + first_rollout
+        rollout = logged[1].step - logged[0].step if len(logged) > 1 else 0  # steps per rollout
+        total += fps[-1].wall_time - fps[0].wall_time + rollout / max(fps[0].value, 1.0)
     return total
 
 
