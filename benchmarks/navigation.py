@@ -1,11 +1,14 @@
 """Navigation success per scenario: SB3's last-100-training-episodes rate, and held-out episodes.
 
-    python benchmarks/navigation.py --detectors onnx:edgenavmamba/weights/edgenavmamba_student.onnx oracle
+    python benchmarks/navigation.py --detectors onnx:edgenavmamba/weights/edgenavmamba_student_hybrid.onnx oracle \
+        --run three_boxes=runs/nav/three_boxes_stack8
 
-Policies come from runs/nav/SCENARIO/ (``edgenav navigate train``). Writes
-benchmarks/results/navigation.json (with each run's PPO wall time), docs/success_rate.png
-(success against timesteps, like the paper's Fig. 8, from the runs' TensorBoard logs) and
-docs/three_boxes.gif (a successful three-box episode with the first detector's boxes).
+Plays the shipped policies (``edgenavmamba/weights/ppo_SCENARIO.zip``; ``--policy SCENARIO=ZIP``
+plays another) on held-out seeds. ``--run SCENARIO=RUN`` names the ``edgenav navigate train``
+folder a policy came from (default ``runs/nav/SCENARIO``), for its training curve and PPO wall
+time. Writes benchmarks/results/navigation.json, docs/success_rate.png (success against timesteps,
+like the paper's Fig. 8), docs/three_boxes.gif (a successful three-box episode with the first
+detector's boxes) and docs/three_boxes_blocked.gif (one whose goal was blocked at the start).
 """
 
 from __future__ import annotations
@@ -14,10 +17,11 @@ import argparse
 import time
 from pathlib import Path
 
-from edgenavmamba.measure import write_results
+from edgenavmamba.measure import repo_relative, write_results
 from edgenavmamba.navigation.logs import ppo_wall_seconds, training_curve
 from edgenavmamba.navigation.rollout import EpisodeSetup, run_episodes_parallel, write_episode_gif
 from edgenavmamba.navigation.train import load_policy
+from edgenavmamba.weights import policy_zip
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"
@@ -46,6 +50,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenarios", nargs="+", default=["one_box", "two_boxes", "three_boxes"])
     parser.add_argument("--runs", type=Path, default=ROOT / "runs" / "nav")
+    parser.add_argument("--run", nargs="+", default=[], metavar="SCENARIO=RUN", help="the run a policy came from")
+    parser.add_argument("--policy", nargs="+", default=[], metavar="SCENARIO=ZIP", help="default: the shipped one")
     parser.add_argument("--detectors", nargs="+", default=["oracle"], help="oracle and/or onnx:PATH")
     parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument("--seed", type=int, default=100_000)
@@ -56,18 +62,20 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=RESULTS / "navigation.json")
     args = parser.parse_args()
     rows, curves = [], {}
+    runs, policies = dict(item.split("=", 1) for item in args.run), dict(item.split("=", 1) for item in args.policy)
     for scenario in args.scenarios:
-        run = args.runs / scenario
+        run = Path(runs.get(scenario, args.runs / scenario))
+        zip_path = Path(policies.get(scenario, policy_zip(scenario)))
         curve = training_curve(run)
         curves[scenario] = curve
-        policy = load_policy(run / "policy.zip")
+        policy = load_policy(zip_path)
         for detector in args.detectors:
             modes = {"argmax": (False,), "sampled": (True,), "both": (False, True)}[args.actions]
             if args.sampled_only_for is not None and detector not in args.sampled_only_for:
                 modes = tuple(m for m in modes if not m) or modes
             for sampled in modes:
                 size = 96 if detector == "oracle" else 224
-                setup = EpisodeSetup(str(run / "policy.zip"), scenario, detector, size)
+                setup = EpisodeSetup(str(zip_path), scenario, detector, size)
                 start = time.perf_counter()
                 result = run_episodes_parallel(setup, args.episodes, args.seed, args.workers, deterministic=not sampled)
                 wall = time.perf_counter() - start
@@ -76,10 +84,15 @@ def main() -> None:
                     gif = EpisodeSetup(setup.policy, scenario, detector, 224)
                     gif_policy, env = gif.build()
                     write_episode_gif(gif_policy, env, result["first_success_seed"] or args.seed, args.video)
+                    if result["first_blocked_success_seed"] is not None:
+                        blocked = args.video.with_name(args.video.stem + "_blocked.gif")
+                        write_episode_gif(gif_policy, env, result["first_blocked_success_seed"], blocked)
                     env.close()
                 rows.append(
                     {
                         "scenario": scenario,
+                        "policy": repo_relative(str(zip_path)),
+                        "run": repo_relative(str(run)),
                         "detector": detector,
                         "actions": "sampled" if sampled else "argmax",
                         "timesteps": policy.num_timesteps,

@@ -186,6 +186,36 @@ def _boxes_from(detector: str) -> str:
     return f"{Path(path).stem.removeprefix('edgenavmamba_')} ({kind.upper() if kind == 'onnx' else kind})"
 
 
+def nav_variants_table() -> str | None:
+    """Issue 17's table: policy memory and task rules side by side at equal timesteps (oracle, argmax)."""
+    record = _load("nav_variants")
+    if record is None:
+        return None
+    rows = []
+    for r in record["rows"]:
+        memory = r["memory"]
+        kind = {"none": "none", "stack": f"stack of {memory.get('frames')}", "lstm": f"LSTM {memory.get('hidden')}"}
+        rows.append(
+            [
+                r["variant"],
+                kind[memory["kind"]],
+                "x".join(str(w) for w in r["net_arch"]),
+                r["wrong_box_ends"],
+                f"{r['timesteps']:,}",
+                f"{r['ppo_wall_s'] / 60:.0f} min",
+                f"{r['steps_per_s']:.0f}",
+                "" if r["training_success_last_100"] is None else f"{100 * r['training_success_last_100']:.0f}%",
+                f"**{100 * r['success_rate']:.1f}%** ({r['episodes']})",
+                *(_layout_success(r, layout) for layout in ("blocked", "clear")),
+                ", ".join(f"{k} {v}" for k, v in r["outcomes"].items()),
+            ]
+        )
+    header = ["variant", "memory", "MLP", "wrong box ends at", "timesteps", "PPO wall time", "steps/s",
+              "success, last 100 training episodes", "success, held-out (oracle)", "goal blocked at start",
+              "clear", "outcomes"]  # fmt: skip
+    return _table(header, rows) + _provenance(record)
+
+
 def navigation_table() -> str | None:
     """Issue 5's table: per scenario, SB3's training success and held-out success per box provider."""
     record = _load("navigation")
@@ -200,6 +230,7 @@ def navigation_table() -> str | None:
             "" if r.get("ppo_wall_s") is None else f"{r['ppo_wall_s'] / 60:.0f} min",
             "" if r["training_success_last_100"] is None else f"{100 * r['training_success_last_100']:.0f}%",
             f"**{100 * r['success_rate']:.1f}%** ({r['episodes']})",
+            *(_layout_success(r, layout) for layout in ("blocked", "clear")),
             f"{r['mean_steps']:.1f}",
             ", ".join(f"{k} {v}" for k, v in r["outcomes"].items()),
         ]
@@ -213,10 +244,20 @@ def navigation_table() -> str | None:
         "PPO wall time",
         "success, last 100 training episodes",
         "success, held-out episodes",
+        "goal blocked at start",
+        "clear",
         "mean steps",
         "outcomes",
     ]
     return _table(header, rows) + _provenance(record)
+
+
+def _layout_success(row: dict, layout: str) -> str:
+    """Success (episodes) over the ``blocked`` or ``clear`` layouts of a navigation row."""
+    tally = row.get("goal_blocked", {}).get(layout)
+    if not tally or tally["success_rate"] is None:
+        return ""
+    return f"{100 * tally['success_rate']:.1f}% ({tally['episodes']})"
 
 
 def _ap(row: dict, name: str) -> str:
@@ -486,6 +527,7 @@ TABLES: dict[str, Callable[[], str | None]] = {
     "recipes": recipes_table,
     "ablations": ablations_table,
     "navigation": navigation_table,
+    "nav_variants": nav_variants_table,
     "models": _models_table(d_states=False),
     "models_d_state": _models_table(d_states=True),
     "latency": latency_table,

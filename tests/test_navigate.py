@@ -132,6 +132,7 @@ def test_summaries_split_outcomes_by_whether_the_goal_was_blocked_at_start() -> 
     assert summary["episodes"] == 5 and summary["success_rate"] == pytest.approx(0.4)
     assert summary["outcomes"] == {"goal": 2, "wrong_box": 1, "wall": 1, "timeout": 1}
     assert summary["mean_steps"] == pytest.approx(21.0) and summary["first_success_seed"] == 3
+    assert summary["first_blocked_success_seed"] == 5  # the third episode: blocked, and solved
     blocked, clear = summary["goal_blocked"]["blocked"], summary["goal_blocked"]["clear"]
     assert blocked == {"episodes": 2, "success_rate": 0.5, "mean_steps": 25.0,
                        "outcomes": {"goal": 1, "wrong_box": 1, "wall": 0, "timeout": 0}}  # fmt: skip

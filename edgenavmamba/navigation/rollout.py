@@ -215,6 +215,9 @@ def summarize(played: list[tuple[str, int, bool]], seed: int) -> dict:
         "outcomes": total["outcomes"],
         "goal_blocked": {name: _tally([p for p in played if p[2] == flag]) for name, flag in LAYOUTS.items()},
         "first_success_seed": _first_success(played, seed) if total["outcomes"]["goal"] else None,
+        "first_blocked_success_seed": next(
+            (seed + i for i, (outcome, _, blocked) in enumerate(played) if outcome == "goal" and blocked), None
+        ),
     }
 
 
