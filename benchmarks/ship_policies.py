@@ -3,17 +3,17 @@
     python benchmarks/ship_policies.py --scenarios one_box two_boxes three_boxes
     python benchmarks/ship_policies.py --policy three_boxes=runs/nav/three_boxes_stack8/policy.zip
 
-Copies ``runs/nav/SCENARIO/policy.zip`` (from ``edgenav navigate train``), or the zip that
-``--policy SCENARIO=ZIP`` names, to ``edgenavmamba/weights/ppo_SCENARIO.zip`` and exports its ONNX
-beside it. Both are written to
-temporary names and moved into place only when the ONNX argmax agrees with SB3's
-``predict(deterministic=True)`` on 1,000 random states; a failure ships nothing for that scenario.
+Saves ``runs/nav/SCENARIO/policy.zip`` (from ``edgenav navigate train``), or the zip that
+``--policy SCENARIO=ZIP`` names, as ``edgenavmamba/weights/ppo_SCENARIO.zip`` with a fresh optimizer
+(Adam's moments only resume the run; they are two thirds of the file) and exports its ONNX beside
+it. Both are written to temporary names and moved into place only when the ONNX argmax agrees with
+SB3's ``predict(deterministic=True)`` on 1,000 random states; a failure ships nothing for that
+scenario.
 """
 
 from __future__ import annotations
 
 import argparse
-import shutil
 import sys
 from pathlib import Path
 
@@ -30,8 +30,13 @@ def ship(source: Path, scenario: str) -> int:
     import onnxruntime as ort
 
     model = load_policy(source)
+    # Adam's moments are two thirds of a zip and only resume that run: ship a fresh optimizer
+    # (SB3 still loads the zip, and fine-tuning starts Adam over).
+    policy = model.policy
+    policy.optimizer = policy.optimizer_class(policy.parameters(), lr=policy.optimizer.param_groups[0]["lr"],
+                                              **policy.optimizer_kwargs)  # fmt: skip
     with atomic_output(policy_zip(scenario)) as zip_tmp, atomic_output(policy_onnx(scenario)) as onnx_tmp:
-        shutil.copyfile(source, zip_tmp)
+        model.save(zip_tmp)
         export_policy_onnx(model, onnx_tmp)
         session = ort.InferenceSession(str(onnx_tmp), providers=["CPUExecutionProvider"])
         size = model.observation_space.shape[0]  # 18, or 18 per state of a stack
