@@ -22,11 +22,16 @@ STUDENT_CKPT = WEIGHTS_DIR / "edgenavmamba_student.ckpt"
 TEACHER_CKPT = WEIGHTS_DIR / "edgenavmamba_teacher.ckpt"
 
 
+#: The shipped policy that plays each scenario: one policy, trained on three boxes, plays all three
+#: (fewer boxes leave their state slots at zero, as boxes out of view do).
+SHIPPED_POLICY_FOR = {"one_box": "three_boxes", "two_boxes": "three_boxes", "three_boxes": "three_boxes"}
+
+
 def policy_zip(scenario: str) -> Path:
-    """The shipped SB3 policy for a scenario."""
-    return WEIGHTS_DIR / f"ppo_{scenario}.zip"
+    """The shipped SB3 policy that plays a scenario."""
+    return WEIGHTS_DIR / f"ppo_{SHIPPED_POLICY_FOR.get(scenario, scenario)}.zip"
 
 
 def policy_onnx(scenario: str) -> Path:
     """The shipped policy's action logits as ONNX, for the edge runtime."""
-    return WEIGHTS_DIR / f"ppo_{scenario}.onnx"
+    return WEIGHTS_DIR / f"ppo_{SHIPPED_POLICY_FOR.get(scenario, scenario)}.onnx"
