@@ -3,7 +3,7 @@
 #   edgenav navigate train --config nav/variants/three_boxes_stack8.yaml
 scenario: three_boxes
 seed: 0
-total_timesteps: 1000000
+total_timesteps: 500000
 n_envs: 8
 env:
   image_size: [96, 96]

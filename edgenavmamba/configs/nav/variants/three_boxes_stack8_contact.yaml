@@ -3,7 +3,7 @@
 #   edgenav navigate train --config nav/variants/three_boxes_stack8_contact.yaml
 scenario: three_boxes
 seed: 0
-total_timesteps: 500000
+total_timesteps: 800000
 n_envs: 8
 env:
   image_size: [96, 96]
