@@ -293,10 +293,13 @@ class DistillationModule(DetectorModule):
         assigner: Assigner = "centre",
         box_loss: BoxLoss = "giou",
     ) -> None:
-        super().__init__(
-            model, model_kwargs, class_names, lr, lr_patience, lr_factor, conf_threshold, nms_iou,
-            eval_conf_threshold, box_weight, obj_weight, cls_weight, optimizer, weight_decay, momentum,
-            lr_schedule, warmup_epochs, min_lr_ratio, assigner, box_loss,
+        super().__init__(  # by name: the student's arguments are the detector's, in any order
+            model=model, model_kwargs=model_kwargs, class_names=class_names, lr=lr, lr_patience=lr_patience,
+            lr_factor=lr_factor, conf_threshold=conf_threshold, nms_iou=nms_iou,
+            eval_conf_threshold=eval_conf_threshold, box_weight=box_weight, obj_weight=obj_weight,
+            cls_weight=cls_weight, optimizer=optimizer, weight_decay=weight_decay, momentum=momentum,
+            lr_schedule=lr_schedule, warmup_epochs=warmup_epochs, min_lr_ratio=min_lr_ratio, assigner=assigner,
+            box_loss=box_loss,
         )  # fmt: skip
         self.save_hyperparameters()
         resolved = resolve_teacher(teacher_checkpoint)
