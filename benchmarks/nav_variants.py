@@ -54,6 +54,26 @@ def variant_row(name: str, run: Path, timesteps: int, episodes: int, seed: int, 
     }
 
 
+def plot(curves: dict[str, list[tuple[int, float]]], timesteps: int, out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5), dpi=120)
+    for name, curve in curves.items():
+        ax.plot([t for t, _ in curve], [100 * s for _, s in curve], label=name)
+    ax.axvline(timesteps, color="grey", lw=0.8, ls="--")  # where the table compares them
+    ax.set_xlabel("timesteps")
+    ax.set_ylabel("success, last 100 training episodes (%)")
+    ax.set_ylim(0, 100)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--variant", nargs="+", required=True, metavar="NAME=RUN")
@@ -62,11 +82,14 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=100_000)
     parser.add_argument("--workers", type=int, default=2, help="episode processes (same result for any)")
     parser.add_argument("--out", type=Path, default=ROOT / "runs" / "nav_variants.json")
+    parser.add_argument("--plot", type=Path, default=None, help="training success curves of the variants (PNG)")
     args = parser.parse_args()
     variants = [item.split("=", 1) for item in args.variant]
     rows = [
         variant_row(name, Path(run), args.timesteps, args.episodes, args.seed, args.workers) for name, run in variants
     ]
+    if args.plot:
+        plot({name: training_curve(Path(run)) for name, run in variants}, args.timesteps, args.plot)
     write_results(args.out, {"benchmark": "nav_variants", "rows": rows})
     print(f"wrote {args.out}")
 

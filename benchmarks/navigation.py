@@ -34,8 +34,8 @@ def plot(curves: dict[str, list[tuple[int, float]]], out: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 3.5), dpi=120)
-    for scenario, curve in curves.items():
-        ax.plot([t for t, _ in curve], [100 * s for _, s in curve], label=scenario.replace("_", " "))
+    for name, curve in curves.items():
+        ax.plot([t for t, _ in curve], [100 * s for _, s in curve], label=name.replace("_", " "))
     ax.set_xlabel("timesteps")
     ax.set_ylabel("success rate, last 100 episodes (%)")
     ax.set_ylim(0, 100)
@@ -66,9 +66,10 @@ def main() -> None:
     for scenario in args.scenarios:
         run = Path(runs.get(scenario, args.runs / scenario))
         zip_path = Path(policies.get(scenario, policy_zip(scenario)))
-        curve = training_curve(run)
-        curves[scenario] = curve
         policy = load_policy(zip_path)
+        # The paper's metric and the wall time at the policy's own timesteps (a checkpoint may be shipped).
+        curve = training_curve(run, until=policy.num_timesteps)
+        curves[run.name] = training_curve(run)  # one curve per run, however many scenarios it plays
         for detector in args.detectors:
             modes = {"argmax": (False,), "sampled": (True,), "both": (False, True)}[args.actions]
             if args.sampled_only_for is not None and detector not in args.sampled_only_for:
@@ -97,7 +98,7 @@ def main() -> None:
                         "actions": "sampled" if sampled else "argmax",
                         "timesteps": policy.num_timesteps,
                         "training_success_last_100": curve[-1][1] if curve else None,
-                        "ppo_wall_s": ppo_wall_seconds(run),
+                        "ppo_wall_s": ppo_wall_seconds(run, until=policy.num_timesteps),
                         "eval_workers": args.workers,
                         "eval_wall_s": wall,
                         **result,
