@@ -17,7 +17,7 @@ import json
 import time
 from pathlib import Path
 
-from edgenavmamba.measure import write_results
+from edgenavmamba.measure import git_commit, write_results
 from edgenavmamba.navigation.logs import checkpoint_at, ppo_wall_seconds, training_curve
 from edgenavmamba.navigation.rollout import EpisodeSetup, run_episodes_parallel
 
@@ -84,13 +84,14 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=ROOT / "runs" / "nav_variants.json")
     parser.add_argument("--plot", type=Path, default=None, help="training success curves of the variants (PNG)")
     args = parser.parse_args()
+    commit = git_commit()  # before the plot lands in docs/
     variants = [item.split("=", 1) for item in args.variant]
     rows = [
         variant_row(name, Path(run), args.timesteps, args.episodes, args.seed, args.workers) for name, run in variants
     ]
     if args.plot:
         plot({name: training_curve(Path(run)) for name, run in variants}, args.timesteps, args.plot)
-    write_results(args.out, {"benchmark": "nav_variants", "rows": rows})
+    write_results(args.out, {"benchmark": "nav_variants", "rows": rows}, commit=commit)
     print(f"wrote {args.out}")
 
 

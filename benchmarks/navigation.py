@@ -17,7 +17,7 @@ import argparse
 import time
 from pathlib import Path
 
-from edgenavmamba.measure import repo_relative, write_results
+from edgenavmamba.measure import git_commit, repo_relative, write_results
 from edgenavmamba.navigation.logs import ppo_wall_seconds, training_curve
 from edgenavmamba.navigation.rollout import EpisodeSetup, run_episodes_parallel, write_episode_gif
 from edgenavmamba.navigation.train import load_policy
@@ -61,6 +61,7 @@ def main() -> None:
     parser.add_argument("--video", type=Path, default=ROOT / "docs" / "three_boxes.gif")
     parser.add_argument("--out", type=Path, default=RESULTS / "navigation.json")
     args = parser.parse_args()
+    commit = git_commit()  # before the plot and the GIFs land in docs/
     rows, curves = [], {}
     runs, policies = dict(item.split("=", 1) for item in args.run), dict(item.split("=", 1) for item in args.policy)
     for scenario in args.scenarios:
@@ -107,7 +108,7 @@ def main() -> None:
                 mode = "sampled" if sampled else "argmax"
                 print(f"{scenario} / {detector} / {mode}: {result['success_rate']:.1%} over {args.episodes} episodes")
     plot(curves, ROOT / "docs" / "success_rate.png")
-    write_results(args.out, {"benchmark": "navigation", "rows": rows})
+    write_results(args.out, {"benchmark": "navigation", "rows": rows}, commit=commit)
     print(f"wrote {args.out}")
 
 
