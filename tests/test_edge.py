@@ -82,16 +82,21 @@ def edge(tmp_path_factory: pytest.TempPathFactory) -> SimpleNamespace:
     policy = export_policy_onnx(ppo, root / "policy.onnx")
     actor = PolicyActor(ppo)  # with the shipped policy's memory, whatever it is
 
-    recording = Recording(CheckpointBoxes(ckpt, image_size=SIZE))
-    env = make_goal_env("three_boxes", image_size=(RENDER, RENDER), provider=recording)
-    actions = []
+    provider = CheckpointBoxes(ckpt, image_size=SIZE)
+    env = make_goal_env("three_boxes", image_size=(RENDER, RENDER), provider=provider)
     try:
-        state, info = env.reset(seed=5, options={"goal": GOAL_BOX})
-        for _ in range(STEPS):
-            action = actor(state, deterministic=True)
-            actions.append(action)
-            state, _, terminated, truncated, _ = env.step(action)
-            if terminated or truncated:
+        for seed in range(5, 25):  # the first episode in which the random detector sees a box
+            recording, actions = Recording(provider), []
+            env.provider = recording
+            actor.reset()
+            state, info = env.reset(seed=seed, options={"goal": GOAL_BOX})
+            for _ in range(STEPS):
+                action = actor(state, deterministic=True)
+                actions.append(action)
+                state, _, terminated, truncated, _ = env.step(action)
+                if terminated or truncated:
+                    break
+            if len(actions) >= 8 and any(b.any() for b in recording.boxes[: len(actions)]):
                 break
     finally:
         env.close()
