@@ -1,3 +1,11 @@
+import os
+
+# pytest-xdist runs two workers on the two cores: one torch thread each (set before torch loads,
+# and inherited by the env worker processes) instead of two threads each contending for both.
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    for variable in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(variable, "1")
+
 import pytest
 
 
