@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 from edgenavmamba.measure import git_commit, write_results
-from edgenavmamba.navigation.logs import checkpoint_at, ppo_wall_seconds, training_curve
+from edgenavmamba.navigation.logs import checkpoint_at, plot_success_curves, ppo_wall_seconds, training_curve
 from edgenavmamba.navigation.rollout import EpisodeSetup, run_episodes_parallel
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -54,26 +54,6 @@ def variant_row(name: str, run: Path, timesteps: int, episodes: int, seed: int, 
     }
 
 
-def plot(curves: dict[str, list[tuple[int, float]]], timesteps: int, out: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 3.5), dpi=120)
-    for name, curve in curves.items():
-        ax.plot([t for t, _ in curve], [100 * s for _, s in curve], label=name)
-    ax.axvline(timesteps, color="grey", lw=0.8, ls="--")  # where the table compares them
-    ax.set_xlabel("timesteps")
-    ax.set_ylabel("success, last 100 training episodes (%)")
-    ax.set_ylim(0, 100)
-    ax.grid(alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--variant", nargs="+", required=True, metavar="NAME=RUN")
@@ -90,7 +70,7 @@ def main() -> None:
         variant_row(name, Path(run), args.timesteps, args.episodes, args.seed, args.workers) for name, run in variants
     ]
     if args.plot:
-        plot({name: training_curve(Path(run)) for name, run in variants}, args.timesteps, args.plot)
+        plot_success_curves({name: training_curve(Path(run)) for name, run in variants}, args.plot, mark=args.timesteps)
     write_results(args.out, {"benchmark": "nav_variants", "rows": rows}, commit=commit)
     print(f"wrote {args.out}")
 

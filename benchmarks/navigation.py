@@ -18,32 +18,13 @@ import time
 from pathlib import Path
 
 from edgenavmamba.measure import git_commit, repo_relative, write_results
-from edgenavmamba.navigation.logs import ppo_wall_seconds, training_curve
+from edgenavmamba.navigation.logs import plot_success_curves, ppo_wall_seconds, training_curve
 from edgenavmamba.navigation.rollout import EpisodeSetup, run_episodes_parallel, write_episode_gif
 from edgenavmamba.navigation.train import load_policy
 from edgenavmamba.weights import policy_zip
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"
-
-
-def plot(curves: dict[str, list[tuple[int, float]]], out: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 3.5), dpi=120)
-    for name, curve in curves.items():
-        ax.plot([t for t, _ in curve], [100 * s for _, s in curve], label=name.replace("_", " "))
-    ax.set_xlabel("timesteps")
-    ax.set_ylabel("success rate, last 100 episodes (%)")
-    ax.set_ylim(0, 100)
-    ax.grid(alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
 
 
 def main() -> None:
@@ -107,7 +88,7 @@ def main() -> None:
                 )
                 mode = "sampled" if sampled else "argmax"
                 print(f"{scenario} / {detector} / {mode}: {result['success_rate']:.1%} over {args.episodes} episodes")
-    plot(curves, ROOT / "docs" / "success_rate.png")
+    plot_success_curves(curves, ROOT / "docs" / "success_rate.png")
     write_results(args.out, {"benchmark": "navigation", "rows": rows}, commit=commit)
     print(f"wrote {args.out}")
 

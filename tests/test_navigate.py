@@ -175,15 +175,17 @@ def test_every_command_defaults_to_one_detector() -> None:
     assert sum(DEFAULT_DETECTOR.name in (h or "") for h in helps) == 4
 
 
-def test_the_run_logs_give_the_curve_wall_time_and_checkpoints_for_reports(policy: Path) -> None:
+def test_the_run_logs_give_the_curve_wall_time_and_checkpoints_for_reports(policy: Path, tmp_path: Path) -> None:
     from edgenavmamba.errors import EdgeNavError
-    from edgenavmamba.navigation.logs import checkpoint_at, ppo_wall_seconds, training_curve
+    from edgenavmamba.navigation.logs import checkpoint_at, plot_success_curves, ppo_wall_seconds, training_curve
 
     steps = [step for step, _ in training_curve(policy)]
     assert steps == sorted(steps) and steps[-1] >= 256
     assert all(step <= 128 for step, _ in training_curve(policy, until=128))
     assert 0 < ppo_wall_seconds(policy, until=128) <= ppo_wall_seconds(policy)
     assert checkpoint_at(policy, 1).name == "ppo_128_steps.zip"
+    figure = plot_success_curves({"tiny": training_curve(policy)}, tmp_path / "curves.png", mark=128)
+    assert figure.read_bytes().startswith(b"\x89PNG")
     with pytest.raises(EdgeNavError, match="no checkpoint at 1,000,000"):
         checkpoint_at(policy, 1_000_000)
 

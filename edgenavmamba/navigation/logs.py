@@ -52,3 +52,29 @@ def checkpoint_at(run: str | Path, timesteps: int) -> Path:
             return path
     last = found[-1].name if found else "none"
     raise EdgeNavError(f"{run}: no checkpoint at {timesteps:,} timesteps or later (last: {last}); train longer")
+
+
+def plot_success_curves(curves: dict[str, list[tuple[int, float]]], out: str | Path, mark: int | None = None) -> Path:
+    """Training success (:func:`training_curve`) of several runs against timesteps, as a PNG;
+    ``mark`` draws a vertical line at that many timesteps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5), dpi=120)
+    for name, curve in curves.items():
+        ax.plot([t for t, _ in curve], [100 * s for _, s in curve], label=name.replace("_", " "))
+    if mark is not None:
+        ax.axvline(mark, color="grey", lw=0.8, ls="--")
+    ax.set_xlabel("timesteps")
+    ax.set_ylabel("success, last 100 training episodes (%)")
+    ax.set_ylim(0, 100)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    plt.close(fig)
+    return out
