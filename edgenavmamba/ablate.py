@@ -362,8 +362,9 @@ def run_study(
 
     With ``only``, the other runs' rows of an existing table at ``out`` are kept.
     """
-    from edgenavmamba.measure import repo_relative, write_results
+    from edgenavmamba.measure import git_commit, repo_relative, write_results
 
+    commit = git_commit()  # the code the runs trained with, before hours of other commits land
     study, path = load_study(config)
     out = Path(str(out).format(study=path.stem))  # each study its own files by default
     plot = Path(str(plot).format(study=path.stem)) if plot else None
@@ -405,7 +406,7 @@ def run_study(
         "rows": rows,
         "wall_s": time.perf_counter() - started,
     }
-    written = write_results(out, payload)
+    written = write_results(out, payload, commit=commit)
     if plot and rows:
         plot_accuracy_latency(rows, Path(plot))
     return written

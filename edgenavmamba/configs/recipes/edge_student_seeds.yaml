@@ -1,0 +1,16 @@
+# The shipped edge student's recipe (configs/edge_student.yaml, 24 epochs) at three seeds: the
+# spread of its test mAP, and the seed shipped (the best on val). Seed 0 is runs/edge_student, the
+# run `edgenav fit --config configs/edge_student.yaml` makes; seeds 1 and 2 are
+# runs/edge_student_seed1 and runs/edge_student_seed2. Each takes about 55 minutes on a 2-core CPU.
+#   edgenav ablate --config recipes/edge_student_seeds.yaml --out benchmarks/results/edge_student_seeds.json
+#   edgenav ablate --config recipes/edge_student_seeds.yaml --only edge_student_seed1 edge_student_seed2 --out ...
+# Each run resumes from runs/NAME/checkpoints/last.ckpt; a run with max_epochs done is skipped.
+data: data/shapes
+max_epochs: 24
+split: test
+navigate: false
+latency_repeats: 50
+runs:
+  - name: edge_student
+    configs: [edge_student.yaml]
+    seeds: [0, 1, 2]
