@@ -24,6 +24,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+import torch
+
 from edgenavmamba.errors import EdgeNavError
 from edgenavmamba.evaluate import evaluate
 from edgenavmamba.measure import git_commit, write_results
@@ -38,6 +40,10 @@ TOLERANCE = 0.005
 SHIPPED_AS = {"hybrid_student": ("edgenavmamba_student_hybrid", ("onnx", "ckpt")),
               "student": ("edgenavmamba_student", ("ckpt",)),
               "teacher": ("edgenavmamba_teacher", ("ckpt",))}  # fmt: skip
+#: Checkpoints stored in float16 (half the bytes; loading casts back to float32). The teacher is
+#: the zoo's largest file and is only fine-tuned or distilled from, never deployed; its stored copy
+#: is evaluated and must agree with the float32 checkpoint it came from.
+STORED_AS = {"teacher": torch.float16}
 
 
 def run_config(checkpoint: Path) -> str | None:
@@ -73,12 +79,20 @@ def ship(args: argparse.Namespace) -> int:
                 card_metrics.update({"test/map50": test["map50"], "test/map50_95": test["map50_95"]})
                 card_metrics["test/recall_by_side"] = test["recall_by_side"]
                 metrics["test"] = test
+            dtype = STORED_AS.get(key, torch.float32)
             for fmt in formats:
                 path = staging / f"{name}.{fmt}"
-                export_checkpoint(checkpoint, path, fmt, args.image_size, card_metrics, run_config(checkpoint))
+                config = run_config(checkpoint)
+                export_checkpoint(checkpoint, path, fmt, args.image_size, card_metrics, config, weights_dtype=dtype)
                 files += [(path, checkpoint), (path.with_name(path.name + ".json"), checkpoint)]
             if "onnx" not in formats:
                 checks[key] = {"ckpt": metrics}
+                if dtype != torch.float32:  # the stored copy against the float32 checkpoint it came from
+                    stored = evaluate(staging / f"{name}.ckpt", args.data, args.image_size)
+                    delta = {k: abs(stored[k] - metrics[k]) for k in ("map50", "map50_95")}
+                    checks[key].update(stored=stored, stored_dtype=str(dtype).removeprefix("torch."),
+                                       abs_difference=delta,
+                                       within_tolerance=all(d <= TOLERANCE for d in delta.values()))  # fmt: skip
                 continue
             if "test" in metrics:
                 tests[key] = metrics["test"]
@@ -99,7 +113,11 @@ def ship(args: argparse.Namespace) -> int:
     payload = {"benchmark": "shipped_weights", "data": args.data, "shipped": shipped, "tolerance": TOLERANCE,
                "within_tolerance": within}  # fmt: skip
     for key, check in checks.items():
-        payload[f"{key}_ckpt"] = _shipped_path(check["ckpt"])
+        payload[f"{key}_ckpt"] = check["ckpt"] if "stored" in check else _shipped_path(check["ckpt"])
+        if "stored" in check:  # the shipped float16 file, against its float32 source above
+            payload[f"{key}_stored"] = _shipped_path(check["stored"])
+            payload[f"{key}_stored_dtype"] = check["stored_dtype"]
+            payload[f"{key}_abs_difference"] = check["abs_difference"]
         if key in tests:
             payload[f"{key}_test"] = _shipped_path(tests[key])
         if "onnx" in check:
@@ -110,7 +128,7 @@ def ship(args: argparse.Namespace) -> int:
     if "student_abs_difference" in payload:  # the layout the README's table reads
         payload["abs_difference"] = payload.pop("student_abs_difference")
     write_results(args.out, payload, commit=commit)
-    print(f"wrote {args.out}" + ("" if within else "; a student is outside the tolerance, nothing shipped"))
+    print(f"wrote {args.out}" + ("" if within else "; a shipped file is outside the tolerance, nothing shipped"))
     return 0 if within else 1
 
 

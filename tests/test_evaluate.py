@@ -84,6 +84,33 @@ def test_weights_only_checkpoint_loads_and_scores_like_the_full_one(trained, tmp
     assert evaluate(slim, data, image_size=SIZE) == {**evaluate(ckpt, data, image_size=SIZE), "weights": str(slim)}
 
 
+def float_bytes(state: dict[str, torch.Tensor]) -> int:
+    return sum(v.numel() * v.element_size() for v in state.values() if v.is_floating_point())
+
+
+def test_a_float16_checkpoint_is_half_the_bytes_and_loads_back_as_float32(trained, tmp_path: Path) -> None:
+    from edgenavmamba.training.callbacks import export_checkpoint
+    from edgenavmamba.training.module import load_detector_checkpoint
+
+    ckpt, _, data = trained
+    full, half = tmp_path / "full.ckpt", tmp_path / "half.ckpt"
+    export_checkpoint(ckpt, full, "ckpt", SIZE)
+    export_checkpoint(ckpt, half, "ckpt", SIZE, weights_dtype=torch.float16)
+    stored = torch.load(half, map_location="cpu", weights_only=True)["state_dict"]
+    reference_state = torch.load(full, map_location="cpu", weights_only=True)["state_dict"]
+    assert {v.dtype for v in stored.values() if v.is_floating_point()} == {torch.float16}
+    assert 2 * float_bytes(stored) == float_bytes(reference_state) and half.stat().st_size < full.stat().st_size
+    assert json.loads(half.with_name(half.name + ".json").read_text())["weights_dtype"] == "float16"
+    reference, loaded = load_detector_checkpoint(full).model, load_detector_checkpoint(half).model
+    for (name, a), b in zip(reference.state_dict().items(), loaded.state_dict().values(), strict=True):
+        assert b.dtype == a.dtype, name  # cast back to the model's dtype on load
+        if a.is_floating_point():
+            torch.testing.assert_close(b, a, rtol=1e-3, atol=1e-4)
+    assert evaluate(half, data, image_size=SIZE)["map50"] == pytest.approx(
+        evaluate(full, data, image_size=SIZE)["map50"], abs=0.02
+    )
+
+
 def test_onnx_with_the_wrong_input_shape_is_a_clear_error(trained, capsys) -> None:
     _, onnx, data = trained
     assert main(["evaluate", "--weights", str(onnx), "--data", str(data), "--image-size", "224"]) == 2

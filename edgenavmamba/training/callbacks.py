@@ -41,9 +41,17 @@ def model_card(module, image_size: int, val_metrics: dict, config_path: str | No
     }
 
 
-def export_model(module, out: Path, fmt: str, image_size: int, val_metrics: dict, config: str | None) -> Path:
-    """Write ``module.model`` as ONNX (parity-checked), ``.pt2`` or a weights-only ``.ckpt``, with its
-    model card beside it."""
+def export_model(
+    module,
+    out: Path,
+    fmt: str,
+    image_size: int,
+    val_metrics: dict,
+    config: str | None,
+    weights_dtype: torch.dtype = torch.float32,
+) -> Path:
+    """Write ``module.model`` as ONNX (parity-checked), ``.pt2`` or a weights-only ``.ckpt`` (its
+    floating-point tensors stored as ``weights_dtype``), with its model card beside it."""
     out.parent.mkdir(parents=True, exist_ok=True)
     model = module.model.cpu().eval()
     card = model_card(module, image_size, val_metrics, config)
@@ -51,7 +59,8 @@ def export_model(module, out: Path, fmt: str, image_size: int, val_metrics: dict
         exported = export_onnx(model, out, (image_size, image_size))
         card["onnx_nodes"] = exported.num_nodes
     elif fmt == "ckpt":
-        save_weights_checkpoint(module, out, val_metrics)
+        save_weights_checkpoint(module, out, val_metrics, weights_dtype)
+        card["weights_dtype"] = str(weights_dtype).removeprefix("torch.")
     else:
         program = torch.export.export(model, (torch.zeros(1, 3, image_size, image_size),))
         with atomic_output(out) as tmp:  # keeps the .pt2 suffix torch.export.save wants
@@ -60,16 +69,22 @@ def export_model(module, out: Path, fmt: str, image_size: int, val_metrics: dict
     return out
 
 
-def save_weights_checkpoint(module, out: Path, val_metrics: dict) -> Path:
+def save_weights_checkpoint(module, out: Path, val_metrics: dict, weights_dtype: torch.dtype = torch.float32) -> Path:
     """A weights-only checkpoint (no optimizer, no teacher): what ships and what ``evaluate`` loads.
 
     It keeps Lightning's ``state_dict`` / ``hyper_parameters`` layout, so
     :func:`~edgenavmamba.training.module.load_detector_checkpoint` reads it like a full one.
+    Floating-point tensors are stored as ``weights_dtype``; ``load_state_dict`` casts them back to
+    the model's float32, so float16 halves the file at a rounding of the weights only.
     """
     from edgenavmamba.training.module import detector_hparams
 
+    def stored(tensor: torch.Tensor) -> torch.Tensor:
+        tensor = tensor.detach().cpu().clone()
+        return tensor.to(weights_dtype) if tensor.is_floating_point() else tensor
+
     payload = {
-        "state_dict": {f"model.{k}": v.detach().cpu().clone() for k, v in module.model.state_dict().items()},
+        "state_dict": {f"model.{k}": stored(v) for k, v in module.model.state_dict().items()},
         "hyper_parameters": detector_hparams(dict(module.hparams)),
         "val_metrics": val_metrics,
         "git_commit": git_commit(),
@@ -86,13 +101,14 @@ def export_checkpoint(
     image_size: int = 224,
     val_metrics: dict | None = None,
     config: str | None = None,
+    weights_dtype: torch.dtype = torch.float32,
 ) -> Path:
     """Export a DetectorModule checkpoint (``edgenav export``); the card records ``val_metrics`` and
     the training ``config`` when given."""
     from edgenavmamba.training.module import load_detector_checkpoint
 
     module = load_detector_checkpoint(checkpoint)
-    return export_model(module, Path(out), fmt, image_size, val_metrics or {}, config)
+    return export_model(module, Path(out), fmt, image_size, val_metrics or {}, config, weights_dtype)
 
 
 def ramped_ema(averaged: Tensor, current: Tensor, num_averaged: Tensor, decay: float, warmup_steps: int) -> Tensor:
