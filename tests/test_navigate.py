@@ -4,6 +4,7 @@ import json
 from pathlib import Path
 
 import pytest
+import yaml
 
 from edgenavmamba.cli import main
 
@@ -197,4 +198,21 @@ def test_every_shipped_nav_config_loads() -> None:
     configs = sorted((CONFIG_DIR / "nav").rglob("*.yaml"))
     assert len(configs) >= 7
     for path in configs:
+        load_nav_config(path).check(str(path))
+
+
+@pytest.mark.parametrize(
+    "scenario, env, message",
+    [
+        ("three_boxes", {"blocked_fraction": 1.5}, "between 0 and 1"),
+        ("one_box", {"blocked_fraction": 0.5}, "two or more"),
+    ],
+)
+def test_a_blocked_fraction_the_env_cannot_draw_is_a_config_error(tmp_path: Path, scenario, env, message) -> None:
+    from edgenavmamba.errors import EdgeNavError
+    from edgenavmamba.navigation.config import load_nav_config
+
+    path = tmp_path / "nav.yaml"
+    path.write_text(yaml.safe_dump({"scenario": scenario, "env": env}))
+    with pytest.raises(EdgeNavError, match=message):
         load_nav_config(path).check(str(path))

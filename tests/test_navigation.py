@@ -256,6 +256,27 @@ def test_with_contact_rules_a_wrong_box_is_passed_within_reach_and_ends_the_epis
         GoalBoxEnv("one_box", wrong_box_ends="touch")
 
 
+def test_a_blocked_fraction_curriculum_draws_blocked_layouts_that_often_and_is_reproducible() -> None:
+    def blocked_share(fraction: float | None, seeds=range(12)) -> tuple[float, list]:
+        env = GoalBoxEnv("three_boxes", image_size=(32, 32), blocked_fraction=fraction)
+        try:
+            infos = [env.reset(seed=seed)[1] for seed in seeds]
+            layouts = [(info["goal"], tuple(np.round(env.agent.pos, 6))) for info in infos]
+            return float(np.mean([info["goal_blocked"] for info in infos])), layouts
+        finally:
+            env.close()
+
+    assert blocked_share(1.0)[0] == 1.0 and blocked_share(0.0)[0] == 0.0
+    assert blocked_share(1.0)[1] == blocked_share(1.0)[1]  # the same seeds, the same layouts
+    natural, natural_layouts = blocked_share(None)
+    assert natural < 1.0 and natural_layouts != blocked_share(1.0)[1]
+    for bad in (1.5, -0.1):
+        with pytest.raises(ValueError, match="blocked_fraction"):
+            GoalBoxEnv("three_boxes", blocked_fraction=bad)
+    with pytest.raises(ValueError, match="blocked_fraction"):
+        GoalBoxEnv("one_box", blocked_fraction=0.5)
+
+
 def test_oracle_misses_boxes_by_their_side_like_a_detector() -> None:
     oracle = OracleBoxes(dropout=0.0, miss_by_side=[(16, 1.0), (32, 0.5)], seed=0)
     small, medium, large = (0.1, 0.1, 0.15, 0.15), (0.1, 0.1, 0.2, 0.2), (0.1, 0.1, 0.5, 0.5)  # 11, 22, 90 px

@@ -28,6 +28,8 @@ from edgenavmamba.envs.scene import CLASS_NAMES, BoxRoomEnv, BoxSpec, SceneSpec
 from edgenavmamba.navigation.config import WRONG_BOX_ENDS
 
 SCENARIOS = {"one_box": 1, "two_boxes": 2, "three_boxes": 3}
+#: Layouts a ``blocked_fraction`` curriculum draws per reset before it takes what it has.
+MAX_LAYOUT_DRAWS = 50
 LEFT, RIGHT, FORWARD = range(3)
 OPPOSITE = {LEFT: RIGHT, RIGHT: LEFT}
 
@@ -101,6 +103,10 @@ class GoalBoxEnv(BoxRoomEnv):
         wrong_box_ends: ``"reach"`` (the paper): a wrong box ends the episode at the same reach radius
             as the goal; ``"contact"``: only when a forward move touches it (MiniWorld's collision,
             ``agent radius + box radius``). The goal is reached at its reach radius either way.
+        blocked_fraction: a training curriculum: the share of episodes whose goal is blocked at the
+            start (:func:`goal_blocked`), drawn per reset; layouts are resampled (at most
+            ``MAX_LAYOUT_DRAWS`` times) until one matches. ``None`` (the default, and always for
+            evaluation): layouts as they come, about 20% blocked with three boxes.
         domain_rand: MiniWorld's domain randomization.
     """
 
@@ -118,6 +124,7 @@ class GoalBoxEnv(BoxRoomEnv):
         forward_step: float = 0.15,
         turn_step: float = 15.0,
         wrong_box_ends: str = "reach",
+        blocked_fraction: float | None = None,
         domain_rand: bool = False,
         rewards: Rewards = Rewards(),
         render_mode: str | None = None,
@@ -126,7 +133,10 @@ class GoalBoxEnv(BoxRoomEnv):
             raise ValueError(f"unknown scenario {scenario!r}; choose one of {', '.join(SCENARIOS)}")
         if wrong_box_ends not in WRONG_BOX_ENDS:
             raise ValueError(f"wrong_box_ends must be one of {', '.join(WRONG_BOX_ENDS)}, got {wrong_box_ends!r}")
+        if blocked_fraction is not None and not (0.0 <= blocked_fraction <= 1.0 and SCENARIOS[scenario] > 1):
+            raise ValueError(f"blocked_fraction must be in [0, 1], with two or more boxes; got {blocked_fraction}")
         self.scenario, self.num_boxes, self.wrong_box_ends = scenario, SCENARIOS[scenario], wrong_box_ends
+        self.blocked_fraction = blocked_fraction
         self.room_size, self.box_size, self.reach_margin = room_size, box_size, reach_margin
         self.min_start_distance, self.forward_step, self.turn_step = min_start_distance, forward_step, turn_step
         self.rewards = rewards
@@ -195,18 +205,40 @@ class GoalBoxEnv(BoxRoomEnv):
         """
         obs, _ = super().reset(seed=seed, options=options)
         goal = (options or {}).get("goal")
-        self.goal_index = int(self.np_random.integers(len(self.boxes))) if goal is None else int(goal)
+        if self.blocked_fraction is None:  # the layout as it comes (the RNG stream of evaluation)
+            self.goal_index = int(self.np_random.integers(len(self.boxes))) if goal is None else int(goal)
+        else:
+            obs = self._draw_layout(obs, goal, want_blocked=bool(self.np_random.random() < self.blocked_fraction))
         self.last_action: int | None = None
         self.goal_distance = self._distance(self.goal_box)
-        others = [box for box in self.boxes if box is not self.goal_box]
-        self.goal_blocked = goal_blocked(
+        self.goal_blocked = self._blocked_for(self.goal_index)
+        return obs, self._info(outcome=None)
+
+    def _blocked_for(self, goal_index: int) -> bool:
+        """Whether another box stands on the straight walk from the agent to box ``goal_index``."""
+        goal_box = self.boxes[goal_index]
+        others = [box for box in self.boxes if box is not goal_box]
+        return goal_blocked(
             self.agent.pos[[0, 2]],
-            self.goal_box.pos[[0, 2]],
+            goal_box.pos[[0, 2]],
             [box.pos[[0, 2]] for box in others],
             [self._ends_episode_at(box) for box in others],
-            goal_radius=self.reach_radius(self.goal_box),
+            goal_radius=self.reach_radius(goal_box),
         )
-        return obs, self._info(outcome=None)
+
+    def _draw_layout(self, obs, goal: int | None, want_blocked: bool):
+        """Pick a goal, and resample the room if no box fits, so that the goal is blocked at the
+        start exactly when ``want_blocked`` (the last draw's layout when none fits)."""
+        for draw in range(MAX_LAYOUT_DRAWS):
+            if draw:
+                obs, _ = super().reset()  # the next layout from the same seeded generator
+            candidates = range(len(self.boxes)) if goal is None else [int(goal)]
+            fitting = [i for i in candidates if self._blocked_for(i) == want_blocked]
+            if fitting:
+                self.goal_index = fitting[int(self.np_random.integers(len(fitting)))]
+                return obs
+        self.goal_index = int(self.np_random.integers(len(self.boxes))) if goal is None else int(goal)
+        return obs
 
     def step(self, action: int):
         action = int(action)

@@ -31,6 +31,7 @@ class EnvConfig:
     image_size: tuple[int, int] = (96, 96)
     max_episode_steps: int = 400
     wrong_box_ends: str = "reach"  # "contact": a wrong box ends the episode only when touched
+    blocked_fraction: float | None = None  # training only: the share of layouts with the goal blocked
 
 
 @dataclass
@@ -111,6 +112,10 @@ class NavTrainConfig:
             problem = f"n_envs must be 1 or more, got {self.n_envs}"
         elif self.env.wrong_box_ends not in WRONG_BOX_ENDS:
             problem = f"env: wrong_box_ends must be one of {', '.join(WRONG_BOX_ENDS)}, got {self.env.wrong_box_ends!r}"
+        elif self.env.blocked_fraction is not None and not 0.0 <= self.env.blocked_fraction <= 1.0:
+            problem = f"env: blocked_fraction must be between 0 and 1, got {self.env.blocked_fraction}"
+        elif self.env.blocked_fraction is not None and self.scenario == "one_box":
+            problem = "env: blocked_fraction needs two or more boxes; one_box has no box in the way"
         elif any(len(row) != 2 or not 0 <= row[1] <= 1 for row in self.oracle.miss_by_side) or sides != sorted(sides):
             problem = "oracle: miss_by_side lists [side_px, probability] rows, sides ascending, probabilities in [0, 1]"
         elif not all(width > 0 for width in net_arch):

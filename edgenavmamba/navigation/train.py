@@ -22,8 +22,9 @@ from edgenavmamba.errors import EdgeNavError
 from edgenavmamba.navigation.config import NavTrainConfig
 
 
-def env_factory(config: NavTrainConfig, seed_offset: int = 0):
-    """A picklable constructor of one oracle-state env (for the vector env workers)."""
+def env_factory(config: NavTrainConfig, seed_offset: int = 0, training: bool = True):
+    """A picklable constructor of one oracle-state env (for the vector env workers); the
+    ``blocked_fraction`` curriculum applies to training envs only, never to validation."""
     from edgenavmamba.envs.navigation import OracleBoxes, make_goal_env
 
     def make():
@@ -34,6 +35,7 @@ def env_factory(config: NavTrainConfig, seed_offset: int = 0):
             image_size=tuple(config.env.image_size),
             max_episode_steps=config.env.max_episode_steps,
             wrong_box_ends=config.env.wrong_box_ends,
+            blocked_fraction=config.env.blocked_fraction if training else None,
             provider=provider,
         )
 
@@ -92,7 +94,7 @@ def train_policy(config: NavTrainConfig, out: str | Path, progress: bool = True)
     monitor = {"info_keywords": ("is_success", "outcome")}
     env = make_vec_env(env_factory(config), config.n_envs, seed=config.seed, vec_env_cls=vec_cls,
                        vec_env_kwargs=vec_kwargs, monitor_kwargs=monitor)  # fmt: skip
-    eval_env = make_vec_env(env_factory(config, 1), 1, seed=config.eval.seed, monitor_kwargs=monitor)
+    eval_env = make_vec_env(env_factory(config, 1, training=False), 1, seed=config.eval.seed, monitor_kwargs=monitor)
     if config.memory.kind == "stack":  # zero-filled at each episode's start, as StateStack does
         env, eval_env = VecFrameStack(env, config.memory.frames), VecFrameStack(eval_env, config.memory.frames)
     threads = torch.get_num_threads()
