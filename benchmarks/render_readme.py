@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import re
+import statistics
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -319,6 +320,32 @@ def detector_accuracy_table() -> str | None:
     return _table(header, body) + _provenance(record)
 
 
+def edge_student_seeds_table() -> str | None:
+    """The edge student's recipe at several seeds: val (which one ships) and test, with the test
+    mean and sample standard deviation over the seeds."""
+    record = _load("edge_student_seeds")
+    if record is None:
+        return None
+    by_label: dict[str, dict[str, dict]] = {}
+    for row in record["rows"]:
+        by_label.setdefault(row["label"], {})[row["split"]] = row
+    body = []
+    for label, splits in by_label.items():
+        val, test = splits.get("val", {}), splits.get("test", {})
+        body.append([label, *(f"{r[k]:.3f}" if k in r else "" for r in (val, test) for k in ("map50", "map50_95")),
+                     _recall(test, "0-16px"), _recall(test, "16-32px")])  # fmt: skip
+    tests = [splits["test"] for splits in by_label.values() if "test" in splits]
+    if len(tests) > 1:
+        spread = []
+        for key in ("map50", "map50_95"):
+            values = [t[key] for t in tests]
+            spread.append(f"**{statistics.mean(values):.3f} ± {statistics.stdev(values):.3f}**")
+        body.append([f"mean ± std of {len(tests)} seeds", "", "", *spread, "", ""])
+    header = ["seed", "val mAP@0.5", "val mAP@0.5:0.95", "test mAP@0.5", "test mAP@0.5:0.95"]
+    header += ["test recall 0-16 px", "test recall 16-32 px"]
+    return _table(header, body) + _provenance(record)
+
+
 def recipes_table() -> str | None:
     """The recipe study: one row per recipe, the same budget, scored on the test split."""
     record = _load("recipes")
@@ -525,6 +552,7 @@ TABLES: dict[str, Callable[[], str | None]] = {
     "detection": detection_table,
     "detector_accuracy": detector_accuracy_table,
     "recipes": recipes_table,
+    "edge_student_seeds": edge_student_seeds_table,
     "ablations": ablations_table,
     "navigation": navigation_table,
     "nav_variants": nav_variants_table,
