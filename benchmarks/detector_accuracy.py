@@ -19,7 +19,7 @@ from pathlib import Path
 
 from edgenavmamba.errors import EdgeNavError
 from edgenavmamba.evaluate import evaluate
-from edgenavmamba.measure import repo_relative, write_results
+from edgenavmamba.measure import git_commit, repo_relative, write_results
 
 
 def parse_entry(text: str) -> tuple[str, Path, list[str]]:
@@ -41,6 +41,7 @@ def main() -> int:
     parser.add_argument("--weights", nargs="+", required=True, metavar="LABEL=PATH[:SPLITS]")
     parser.add_argument("--out", type=Path, default=Path("runs/detector_accuracy.json"))
     args = parser.parse_args()
+    commit = git_commit()  # the code that scored, whatever lands while it runs
     try:
         rows = []
         for entry in args.weights:
@@ -55,7 +56,7 @@ def main() -> int:
     except EdgeNavError as error:
         print(f"detector_accuracy: error: {error}", file=sys.stderr)
         return 2
-    write_results(args.out, {"benchmark": "detector_accuracy", "data": args.data, "rows": rows})
+    write_results(args.out, {"benchmark": "detector_accuracy", "data": args.data, "rows": rows}, commit=commit)
     print(f"wrote {args.out}")
     return 0
 

@@ -394,8 +394,9 @@ def _add_bench_args(parser: argparse.ArgumentParser) -> None:
 
 def _run_bench(args: argparse.Namespace) -> int:
     from edgenavmamba.edge.bench import markdown_table, run_bench
-    from edgenavmamba.measure import write_results
+    from edgenavmamba.measure import git_commit, write_results
 
+    commit = git_commit()  # the code that was timed, whatever lands while it runs
     result = run_bench(
         models=args.models,
         variants=args.variants,
@@ -411,7 +412,7 @@ def _run_bench(args: argparse.Namespace) -> int:
         min_block_s=args.min_block_s,
         progress=not args.json,
     )
-    path = write_results(args.out, result)
+    path = write_results(args.out, result, commit=commit)
     if args.json:
         print(path.read_text(), end="")
     else:
