@@ -316,11 +316,20 @@ def measure_run(study: StudyConfig, run: StudyRun) -> dict:
         "recall_by_side": accuracy["recall_by_side"],
         "epochs": epochs_done(folder / "checkpoints" / "last.ckpt"),
         "best_epoch": int(checkpoint["epoch"]) + 1,
+        "selected_on": selection_score(checkpoint),
         "train_seconds": training_time(folder),
         "navigation": navigation_success(study.navigation, onnx_path, image_size) if study.navigate else None,
     }
     write_json_atomic(cache, {"key": key, "navigation_key": nav_key, "row": row})
     return row
+
+
+def selection_score(checkpoint: dict) -> dict | None:
+    """What the run's ``ModelCheckpoint`` chose ``best.ckpt`` on: its monitor and best value (val)."""
+    for key, state in checkpoint.get("callbacks", {}).items():
+        if key.startswith("ModelCheckpoint") and state.get("best_model_score") is not None:
+            return {"monitor": state["monitor"], "value": float(state["best_model_score"])}
+    return None
 
 
 def _file_identity(path: Path) -> dict:

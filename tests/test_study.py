@@ -3,9 +3,10 @@
 from pathlib import Path
 
 import pytest
+import torch
 import yaml
 
-from edgenavmamba.ablate import fit_arguments, load_study, run_overlay
+from edgenavmamba.ablate import fit_arguments, load_study, run_overlay, selection_score
 from edgenavmamba.errors import EdgeNavError
 
 
@@ -59,6 +60,21 @@ def test_the_shipped_recipe_study_loads_and_differs_row_by_row() -> None:
     assert names[:2] == ["recipe_new", "recipe_paper"] and len(set(names)) == len(names)
     changes = [(tuple(sorted(r.overrides.items())), tuple(r.without_callbacks)) for r in study.runs]
     assert len(set(changes)) == len(changes)
+
+
+def test_the_seeds_study_repeats_the_shipped_recipe_at_three_seeds() -> None:
+    study, _ = load_study("recipes/edge_student_seeds.yaml")
+    assert [r.name for r in study.runs] == ["edge_student", "edge_student_seed1", "edge_student_seed2"]
+    assert study.max_epochs == 24 and study.split == "test" and not study.navigate
+    assert [r.overrides.get("seed_everything", 0) for r in study.runs] == [0, 1, 2]
+    assert all(r.configs == ["edge_student.yaml"] for r in study.runs)
+
+
+def test_a_row_names_the_val_score_its_checkpoint_was_chosen_on() -> None:
+    state = {"monitor": "val/map50_95", "best_model_score": torch.tensor(0.861), "mode": "max"}
+    checkpoint = {"callbacks": {"LearningRateMonitor": {}, "ModelCheckpoint{'monitor': 'val/map50_95'}": state}}
+    assert selection_score(checkpoint) == {"monitor": "val/map50_95", "value": pytest.approx(0.861)}
+    assert selection_score({"callbacks": {}}) is None
 
 
 @pytest.mark.parametrize(
