@@ -13,7 +13,7 @@ import argparse
 from pathlib import Path
 
 from edgenavmamba.evaluate import evaluate
-from edgenavmamba.measure import write_results
+from edgenavmamba.measure import git_commit, write_results
 from edgenavmamba.models.profile import BYTES_PER_MB
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -27,6 +27,7 @@ def main() -> None:
     parser.add_argument("--split", default="val", help="the split to score (val, or test when the data has one)")
     parser.add_argument("--out", type=Path, default=RESULTS / "int8_accuracy.json")
     args = parser.parse_args()
+    commit = git_commit()  # the code that scored, whatever lands while it runs
     rows = []
     for precision, path in (("fp32", args.fp32), ("int8", args.int8)):
         result = evaluate(path, args.data, split=args.split)
@@ -34,7 +35,7 @@ def main() -> None:
         print(f"{precision}: mAP@0.5 {result['map50']:.4f}, mAP@0.5:0.95 {result['map50_95']:.4f}")
     drop = {k: rows[0][k] - rows[1][k] for k in ("map50", "map50_95")}
     payload = {"benchmark": "int8_accuracy", "data": args.data, "split": args.split, "rows": rows, "drop": drop}
-    write_results(args.out, payload)
+    write_results(args.out, payload, commit=commit)
     print(f"wrote {args.out}")
 
 

@@ -273,6 +273,15 @@ def _add_export_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--calib-data", default=None, help="--int8: YOLO dataset folder; its images/train calibrate")
     parser.add_argument("--calib-images", type=positive_int, default=64, help="--int8: calibration images (default 64)")
     _add_min_intensity_arg(parser)
+    parser.add_argument(
+        "--int8-op-types",
+        nargs="+",
+        choices=["Conv", "MatMul", "Gemm"],
+        default=["Conv", "MatMul", "Gemm"],
+        metavar="OP",
+        help="--int8: the layer types to quantize (default: Conv MatMul Gemm); Conv alone keeps the scan's "
+        "x / dt projections (MatMul, Gemm) float",
+    )
 
 
 def _add_min_intensity_arg(parser: argparse.ArgumentParser) -> None:
@@ -315,15 +324,16 @@ def _run_export_int8(args: argparse.Namespace, weights: Path) -> int:
         raise EdgeNavError(f"--int8 writes ONNX, not --format {args.format}")
     if args.calib_data is None:
         raise EdgeNavError("--int8 needs --calib-data DATASET: a YOLO folder whose images/train calibrate the ranges")
+    int8_options = {"min_intensity": _min_intensity(args), "op_types": tuple(args.int8_op_types)}
     if weights.suffix == ".onnx":
-        path = quantize_int8(weights, args.out, args.calib_data, args.calib_images, min_intensity=_min_intensity(args))
+        path = quantize_int8(weights, args.out, args.calib_data, args.calib_images, **int8_options)
     else:
         from edgenavmamba.training.callbacks import export_checkpoint
 
         with tempfile.TemporaryDirectory() as tmp:  # the fp32 export, quantized, then dropped
             fp32 = Path(tmp) / f"{Path(args.out).stem.removesuffix('_int8')}.onnx"
             export_checkpoint(weights, fp32, "onnx", args.image_size)
-            path = quantize_int8(fp32, args.out, args.calib_data, args.calib_images, min_intensity=_min_intensity(args))
+            path = quantize_int8(fp32, args.out, args.calib_data, args.calib_images, **int8_options)
     print(f"wrote {path} (int8) and {path.name}.json")
     return 0
 

@@ -330,6 +330,17 @@ def test_int8_from_a_checkpoint_is_a_qdq_model_that_runs(edge, tmp_path: Path) -
     assert EdgePipeline(out, edge.policy).run(edge.frames, max_frames=2).frames == 2
 
 
+def test_int8_of_convolutions_only_keeps_the_scan_projections_float(edge, tmp_path: Path) -> None:
+    out = tmp_path / "tiny_conv_int8.onnx"
+    argv = ["export", "--weights", str(edge.ckpt), "--int8", "--calib-data", str(edge.yolo), "--out", str(out)]
+    assert main([*argv, "--image-size", str(SIZE), "--int8-min-intensity", "0", "--int8-op-types", "Conv"]) == 0
+    graph = onnx.load(str(out)).graph  # slimmed: nodes have no names, so go by the dequantized weights
+    dequantized = {name for node in graph.node if node.op_type == "DequantizeLinear" for name in node.output}
+    weighted = [node for node in graph.node if node.op_type in ("Conv", "MatMul", "Gemm") and len(node.input) > 1]
+    assert {node.op_type for node in weighted if node.input[1] in dequantized} == {"Conv"}
+    assert json.loads(out.with_name(out.name + ".json").read_text())["quantization"]["op_types_quantized"] == ["Conv"]
+
+
 @pytest.fixture(scope="module")
 def dense_relu_tiny(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A tiny detector with ReLU and a dense 3x3 head of two layers, exported to ONNX (no card)."""
