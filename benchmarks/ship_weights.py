@@ -83,7 +83,7 @@ def ship(args: argparse.Namespace) -> int:
             for fmt in formats:
                 path = staging / f"{name}.{fmt}"
                 config = run_config(checkpoint)
-                export_checkpoint(checkpoint, path, fmt, args.image_size, card_metrics, config, weights_dtype=dtype)
+                export_checkpoint(checkpoint, path, fmt, args.image_size, card_metrics, config, dtype, commit)
                 files += [(path, checkpoint), (path.with_name(path.name + ".json"), checkpoint)]
             if "onnx" not in formats:
                 checks[key] = {"ckpt": metrics}

@@ -49,17 +49,21 @@ def export_model(
     val_metrics: dict,
     config: str | None,
     weights_dtype: torch.dtype = torch.float32,
+    commit: str | None = None,
 ) -> Path:
     """Write ``module.model`` as ONNX (parity-checked), ``.pt2`` or a weights-only ``.ckpt`` (its
-    floating-point tensors stored as ``weights_dtype``), with its model card beside it."""
+    floating-point tensors stored as ``weights_dtype``), with its model card beside it. ``commit``
+    (default: now) is what the card and checkpoint record, for callers that read it before they
+    started."""
     out.parent.mkdir(parents=True, exist_ok=True)
     model = module.model.cpu().eval()
-    card = model_card(module, image_size, val_metrics, config)
+    commit = commit or git_commit()
+    card = {**model_card(module, image_size, val_metrics, config), "git_commit": commit}
     if fmt == "onnx":
         exported = export_onnx(model, out, (image_size, image_size))
         card["onnx_nodes"] = exported.num_nodes
     elif fmt == "ckpt":
-        save_weights_checkpoint(module, out, val_metrics, weights_dtype)
+        save_weights_checkpoint(module, out, val_metrics, weights_dtype, commit)
         card["weights_dtype"] = str(weights_dtype).removeprefix("torch.")
     else:
         program = torch.export.export(model, (torch.zeros(1, 3, image_size, image_size),))
@@ -69,7 +73,9 @@ def export_model(
     return out
 
 
-def save_weights_checkpoint(module, out: Path, val_metrics: dict, weights_dtype: torch.dtype = torch.float32) -> Path:
+def save_weights_checkpoint(
+    module, out: Path, val_metrics: dict, weights_dtype: torch.dtype = torch.float32, commit: str | None = None
+) -> Path:
     """A weights-only checkpoint (no optimizer, no teacher): what ships and what ``evaluate`` loads.
 
     It keeps Lightning's ``state_dict`` / ``hyper_parameters`` layout, so
@@ -87,7 +93,7 @@ def save_weights_checkpoint(module, out: Path, val_metrics: dict, weights_dtype:
         "state_dict": {f"model.{k}": stored(v) for k, v in module.model.state_dict().items()},
         "hyper_parameters": detector_hparams(dict(module.hparams)),
         "val_metrics": val_metrics,
-        "git_commit": git_commit(),
+        "git_commit": commit or git_commit(),
     }
     with atomic_output(out) as tmp:
         torch.save(payload, tmp)
@@ -102,13 +108,14 @@ def export_checkpoint(
     val_metrics: dict | None = None,
     config: str | None = None,
     weights_dtype: torch.dtype = torch.float32,
+    commit: str | None = None,
 ) -> Path:
     """Export a DetectorModule checkpoint (``edgenav export``); the card records ``val_metrics`` and
     the training ``config`` when given."""
     from edgenavmamba.training.module import load_detector_checkpoint
 
     module = load_detector_checkpoint(checkpoint)
-    return export_model(module, Path(out), fmt, image_size, val_metrics or {}, config, weights_dtype)
+    return export_model(module, Path(out), fmt, image_size, val_metrics or {}, config, weights_dtype, commit)
 
 
 def ramped_ema(averaged: Tensor, current: Tensor, num_averaged: Tensor, decay: float, warmup_steps: int) -> Tensor:

@@ -1,6 +1,6 @@
 # The recipe study: the edge student (configs/edge_student.yaml) trained with the paper's recipe,
 # the converging recipe, and the converging recipe with one ingredient removed or changed at a
-# time. Every row gets the same short budget (12 epochs, about 30 minutes on a 2-core CPU) and is
+# time. Every row gets the same short budget (12 epochs, 30-60 minutes on a 2-core CPU) and is
 # scored on the held-out test split, with recall by box side.
 #   edgenav ablate --config recipes/study.yaml --out benchmarks/results/recipes.json --plot docs/recipes.png
 #   edgenav ablate --config recipes/study.yaml --only recipe_new recipe_paper ...
