@@ -329,10 +329,12 @@ def edge_student_seeds_table() -> str | None:
     by_label: dict[str, dict[str, dict]] = {}
     for row in record["rows"]:
         by_label.setdefault(row["label"], {})[row["split"]] = row
+    shipped = max(by_label, key=lambda label: by_label[label].get("val", {}).get("map50_95", -1.0))
     body = []
     for label, splits in by_label.items():
         val, test = splits.get("val", {}), splits.get("test", {})
-        body.append([label, *(f"{r[k]:.3f}" if k in r else "" for r in (val, test) for k in ("map50", "map50_95")),
+        name = label.removesuffix(" (shipped)") + (" (shipped: the best on val)" if label == shipped else "")
+        body.append([name, *(f"{r[k]:.3f}" if k in r else "" for r in (val, test) for k in ("map50", "map50_95")),
                      _recall(test, "0-16px"), _recall(test, "16-32px")])  # fmt: skip
     tests = [splits["test"] for splits in by_label.values() if "test" in splits]
     if len(tests) > 1:
