@@ -79,10 +79,9 @@ def ship(args: argparse.Namespace) -> int:
                 card_metrics.update({"test/map50": test["map50"], "test/map50_95": test["map50_95"]})
                 card_metrics["test/recall_by_side"] = test["recall_by_side"]
                 metrics["test"] = test
-            dtype = STORED_AS.get(key, torch.float32)
+            dtype, config = STORED_AS.get(key, torch.float32), run_config(checkpoint)
             for fmt in formats:
                 path = staging / f"{name}.{fmt}"
-                config = run_config(checkpoint)
                 export_checkpoint(checkpoint, path, fmt, args.image_size, card_metrics, config, dtype, commit)
                 files += [(path, checkpoint), (path.with_name(path.name + ".json"), checkpoint)]
             if "onnx" not in formats:

@@ -179,9 +179,10 @@ class GoalBoxEnv(BoxRoomEnv):
         wrong box only when ``wrong_box_ends="reach"`` (else it ends the episode on contact)."""
         return self.agent.radius + box.radius + self.reach_margin
 
-    def _ends_episode_at(self, box) -> float:
-        """The distance between centres at which this box ends the episode."""
-        if box is self.goal_box or self.wrong_box_ends == "reach":
+    def _ends_episode_at(self, box, goal_box=None) -> float:
+        """The distance between centres at which this box ends the episode (with ``goal_box`` as the
+        goal; default: this episode's)."""
+        if box is (goal_box or self.goal_box) or self.wrong_box_ends == "reach":
             return self.reach_radius(box)
         return self.agent.radius + box.radius  # MiniWorld blocks the move here
 
@@ -222,7 +223,7 @@ class GoalBoxEnv(BoxRoomEnv):
             self.agent.pos[[0, 2]],
             goal_box.pos[[0, 2]],
             [box.pos[[0, 2]] for box in others],
-            [self._ends_episode_at(box) for box in others],
+            [self._ends_episode_at(box, goal_box) for box in others],
             goal_radius=self.reach_radius(goal_box),
         )
 

@@ -17,8 +17,8 @@ from edgenavmamba.measure import atomic_output, git_commit, write_json_atomic
 from edgenavmamba.models.profile import profile_model
 
 
-def model_card(module, image_size: int, val_metrics: dict, config_path: str | None) -> dict:
-    """Everything a deployment needs to know about an exported detector."""
+def model_card(module, image_size: int, val_metrics: dict, config_path: str | None, commit: str | None = None) -> dict:
+    """Everything a deployment needs to know about an exported detector (``commit``: default now)."""
     name = module.hparams.model
     profile = profile_model(module.model, name, (image_size, image_size))
     return {
@@ -37,7 +37,7 @@ def model_card(module, image_size: int, val_metrics: dict, config_path: str | No
         "decode": {"conf_threshold": module.hparams.conf_threshold, "nms_iou": module.hparams.nms_iou},
         "val_metrics": val_metrics,
         "training_config": config_path,
-        "git_commit": git_commit(),
+        "git_commit": commit or git_commit(),
     }
 
 
@@ -58,7 +58,7 @@ def export_model(
     out.parent.mkdir(parents=True, exist_ok=True)
     model = module.model.cpu().eval()
     commit = commit or git_commit()
-    card = {**model_card(module, image_size, val_metrics, config), "git_commit": commit}
+    card = model_card(module, image_size, val_metrics, config, commit)
     if fmt == "onnx":
         exported = export_onnx(model, out, (image_size, image_size))
         card["onnx_nodes"] = exported.num_nodes
