@@ -15,6 +15,7 @@ import re
 import statistics
 import sys
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -187,9 +188,10 @@ def _boxes_from(detector: str) -> str:
     return f"{Path(path).stem.removeprefix('edgenavmamba_')} ({kind.upper() if kind == 'onnx' else kind})"
 
 
-def nav_variants_table() -> str | None:
-    """Issue 17's table: policy memory and task rules side by side at equal timesteps (oracle, argmax)."""
-    record = _load("nav_variants")
+def nav_variants_table(name: str = "nav_variants") -> str | None:
+    """Issue 17's tables: policy memory, task rules and curricula side by side at equal timesteps
+    (oracle, argmax), from a ``benchmarks/nav_variants.py`` results file."""
+    record = _load(name)
     if record is None:
         return None
     rows = []
@@ -529,35 +531,20 @@ def _int8_table(name: str, label: str) -> Callable[[], str | None]:
 
 
 TABLES: dict[str, Callable[[], str | None]] = {
-    "int8": _int8_table("int8_accuracy", "student ONNX"),
-    "int8_strided": _int8_table("int8_strided_accuracy", "strided student ONNX"),
-    "int8_strided_elu": _int8_table("int8_strided_elu_accuracy", "strided ELU + 1 student ONNX"),
     "int8_hybrid": _int8_table("int8_hybrid_accuracy", "hybrid student ONNX"),
-    "int8_dense_head": _int8_table("int8_dense_head_accuracy", "dense-head student ONNX"),
     "edge": _bench_table("edge_bench"),
     "edge_summary": edge_summary_table,  # the README's: one thread, fp32 beside int8
     "edge_variants": _bench_table("edge_variants_bench"),  # the paper's student against the strided ones
-    "exact_rewrites": _bench_table("exact_rewrites_bench"),  # the same weights before and after the rewrites
-    "scan_layout": _bench_table("scan_layout_bench"),  # the gather against the index-free scan layout
-    "int8_variants": _bench_table("int8_variants_bench"),  # ways to build the int8 student
-    "int8_storage": _bench_table("int8_storage_bench"),  # how the int8 file stores its constants
-    "int8_selection": _bench_table("int8_selection_bench"),  # which layers int8 pays for
     "nav_throughput": nav_throughput_table,
-    "shipped_strided": _shipped_table("shipped_strided_weights", "strided_student", "edgenavmamba_student_strided"),
-    "shipped_strided_elu": _shipped_table(
-        "shipped_strided_elu_weights", "strided_elu_student", "edgenavmamba_student_strided_elu"
-    ),
     "shipped_hybrid": _shipped_table("shipped_hybrid_weights", "hybrid_student", "edgenavmamba_student_hybrid"),
-    "shipped_dense_head": _shipped_table(
-        "shipped_dense_head_weights", "dense_head_student", "edgenavmamba_student_dense_head"
-    ),
     "detection": detection_table,
     "detector_accuracy": detector_accuracy_table,
     "recipes": recipes_table,
     "edge_student_seeds": edge_student_seeds_table,
     "ablations": ablations_table,
     "navigation": navigation_table,
-    "nav_variants": nav_variants_table,
+    "nav_variants": partial(nav_variants_table, "nav_variants"),
+    "nav_variants_curriculum": partial(nav_variants_table, "nav_variants_curriculum"),
     "models": _models_table(d_states=False),
     "models_d_state": _models_table(d_states=True),
     "latency": latency_table,
