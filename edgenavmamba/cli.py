@@ -282,6 +282,19 @@ def _add_export_args(parser: argparse.ArgumentParser) -> None:
         help="--int8: the layer types to quantize (default: Conv MatMul Gemm); Conv alone keeps the scan's "
         "x / dt projections (MatMul, Gemm) float",
     )
+    parser.add_argument(
+        "--int8-keep-float",
+        nargs="+",
+        default=[],
+        metavar="MODULE",
+        help="--int8: modules whose layers stay float (e.g. head.predict, the box / class output layer)",
+    )
+    parser.add_argument(
+        "--int8-calibration",
+        choices=["minmax", "percentile", "entropy"],
+        default="minmax",
+        help="--int8: how activation ranges are calibrated (onnxruntime's CalibrationMethod; default minmax)",
+    )
 
 
 def _add_min_intensity_arg(parser: argparse.ArgumentParser) -> None:
@@ -324,7 +337,12 @@ def _run_export_int8(args: argparse.Namespace, weights: Path) -> int:
         raise EdgeNavError(f"--int8 writes ONNX, not --format {args.format}")
     if args.calib_data is None:
         raise EdgeNavError("--int8 needs --calib-data DATASET: a YOLO folder whose images/train calibrate the ranges")
-    int8_options = {"min_intensity": _min_intensity(args), "op_types": tuple(args.int8_op_types)}
+    int8_options = {
+        "min_intensity": _min_intensity(args),
+        "op_types": tuple(args.int8_op_types),
+        "keep_float": tuple(args.int8_keep_float),
+        "calibration": args.int8_calibration,
+    }
     if weights.suffix == ".onnx":
         path = quantize_int8(weights, args.out, args.calib_data, args.calib_images, **int8_options)
     else:

@@ -341,6 +341,27 @@ def test_int8_of_convolutions_only_keeps_the_scan_projections_float(edge, tmp_pa
     assert json.loads(out.with_name(out.name + ".json").read_text())["quantization"]["op_types_quantized"] == ["Conv"]
 
 
+def test_int8_keeps_the_named_modules_float_and_records_its_calibration(edge, tmp_path: Path, capsys) -> None:
+    def export(name: str, *options: str) -> dict:
+        out = tmp_path / f"{name}_int8.onnx"
+        argv = ["export", "--weights", str(edge.detector), "--int8", "--calib-data", str(edge.yolo), "--out", str(out)]
+        assert main([*argv, "--int8-min-intensity", "0", *options]) == 0
+        return json.loads(out.with_name(out.name + ".json").read_text())["quantization"]
+
+    plain = export("plain")
+    kept = export("kept", "--int8-keep-float", "head.predict", "--int8-calibration", "percentile")
+    assert plain["calibrate_method"] == "MinMax" and plain["modules_kept_float"] == []
+    assert kept["calibrate_method"] == "Percentile" and kept["modules_kept_float"] == ["head.predict"]
+    assert kept["nodes_quantized"] == plain["nodes_quantized"] - 1  # the head's output conv
+    assert kept["nodes_kept_float"] == plain["nodes_kept_float"] + 1
+    out = tmp_path / "typo_int8.onnx"
+    argv = ["export", "--weights", str(edge.detector), "--int8", "--calib-data", str(edge.yolo), "--out", str(out)]
+    assert main([*argv, "--int8-min-intensity", "0", "--int8-keep-float", "head.predcit"]) == 2
+    error = capsys.readouterr().err
+    assert "no layer of module 'head.predcit'" in error and len(error.strip().splitlines()) == 1
+    assert not out.exists()
+
+
 @pytest.fixture(scope="module")
 def dense_relu_tiny(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A tiny detector with ReLU and a dense 3x3 head of two layers, exported to ONNX (no card)."""

@@ -32,6 +32,8 @@ from edgenavmamba.edge.sources import IMAGE_SUFFIXES, read_image
 from edgenavmamba.errors import EdgeNavError
 
 DEFAULT_CALIBRATION_IMAGES = 64
+#: ``calibration`` names of onnxruntime's ``CalibrationMethod`` members.
+CALIBRATION_METHODS = {"minmax": "MinMax", "percentile": "Percentile", "entropy": "Entropy"}
 
 
 def calibration_images(calib_data: str | os.PathLike, limit: int = DEFAULT_CALIBRATION_IMAGES) -> list[Path]:
@@ -291,6 +293,18 @@ def unfused_quantized_nodes(qdq_model: str | os.PathLike, op_types: tuple[str, .
     return sorted(name for output, name in quantized.items() if output not in fused_outputs)
 
 
+def _nodes_of_modules(graph, modules: tuple[str, ...], model: Path) -> list[str]:
+    """Names of the nodes whose weight belongs to one of ``modules`` (``head.predict`` matches
+    ``head.predict.weight``); a module that matches no node is an error, not a silent no-op."""
+    nodes = []
+    for module in modules:
+        found = [n.name for n in graph.node if len(n.input) > 1 and n.input[1].startswith(f"{module}.")]
+        if not found:
+            raise EdgeNavError(f"{model}: no layer of module {module!r} to keep float; name a module of the model")
+        nodes += found
+    return nodes
+
+
 def quantize_int8(
     model: str | os.PathLike,
     out: str | os.PathLike,
@@ -301,6 +315,8 @@ def quantize_int8(
     activation_type: str = "QUInt8",
     min_intensity: float = MIN_INT8_INTENSITY,
     float_weights: str = "int8",
+    keep_float: tuple[str, ...] = (),
+    calibration: str = "minmax",
 ) -> Path:
     """Write an int8 QDQ copy of the fp32 detector ``model`` to ``out``, with its model card beside it.
 
@@ -313,7 +329,10 @@ def quantize_int8(
     float. A Relu right after a quantized layer is quantized with it, so that onnxruntime folds
     it into the int8 kernel.
     Activations are uint8 (``activation_type``): with int8 ones no layer of the student fused on
-    the x86 machine this was built on. Weights are int8, per channel.
+    the x86 machine this was built on. Weights are int8, per channel. ``keep_float`` names modules
+    whose layers stay float whatever the rules say (``head.predict``: the layer whose weight name
+    starts with it), and ``calibration`` is onnxruntime's activation-range method: ``minmax``,
+    ``percentile`` (99.999%) or ``entropy``.
 
     The card is the fp32 one plus ``precision: int8`` and a ``quantization`` record (calibration
     images, and the largest difference from fp32 on them). Both files are written to temporary
@@ -333,6 +352,8 @@ def quantize_int8(
 
     if activation_type not in ("QUInt8", "QInt8"):
         raise ValueError(f"activation_type must be 'QUInt8' or 'QInt8', got {activation_type!r}")
+    if calibration not in CALIBRATION_METHODS:
+        raise ValueError(f"calibration must be one of {', '.join(CALIBRATION_METHODS)}, got {calibration!r}")
     model, out = Path(model), Path(out)
     if model.resolve() == out.resolve():
         raise EdgeNavError(f"{out}: the int8 model must not replace its fp32 source; pass another --out")
@@ -357,6 +378,7 @@ def quantize_int8(
         candidates = {n.name for n in source_graph.node if n.op_type in op_types}
         relus = {n.name for n in source_graph.node if n.op_type == "Relu"}
         kept_float = sorted(set(depthwise_convs(source) + low_gain_nodes(source, op_types, min_intensity)))
+        kept_float = sorted({*kept_float, *_nodes_of_modules(source_graph, keep_float, model)})
         for _ in range(MAX_FUSION_PASSES):
             folded = set(activations_after(source, candidates - set(kept_float)))
             with contextlib.redirect_stdout(io.StringIO()):
@@ -368,7 +390,7 @@ def quantize_int8(
                     per_channel=per_channel,
                     activation_type=QuantType[activation_type],
                     weight_type=QuantType.QInt8,
-                    calibrate_method=CalibrationMethod.MinMax,
+                    calibrate_method=getattr(CalibrationMethod, CALIBRATION_METHODS[calibration]),
                     op_types_to_quantize=[*op_types, "Relu"],
                     nodes_to_exclude=sorted({*kept_float, *(relus - folded)}),
                 )
@@ -415,7 +437,8 @@ def quantize_int8(
             "per_channel": per_channel,
             "activation_type": activation_type,
             "weight_type": "QInt8",
-            "calibrate_method": "MinMax",
+            "calibrate_method": CALIBRATION_METHODS[calibration],
+            "modules_kept_float": list(keep_float),
             "op_types_quantized": list(op_types),
             "depthwise_convs_kept_float": True,
             "min_intensity": min_intensity,
