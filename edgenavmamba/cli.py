@@ -297,15 +297,16 @@ def _add_export_args(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _add_min_intensity_arg(parser: argparse.ArgumentParser) -> None:
+def _add_min_intensity_arg(
+    parser: argparse.ArgumentParser, default: str = "edgenavmamba.edge.quantize.MIN_INT8_INTENSITY"
+) -> None:
     parser.add_argument(
         "--int8-min-intensity",
         type=non_negative_int,
         default=None,
         metavar="N",
         help="--int8: quantize only runs of Conv/MatMul layers that do at least N multiply-accumulates per "
-        "value entering or leaving int8 (default: edgenavmamba.edge.quantize.MIN_INT8_INTENSITY; 0 quantizes "
-        "every layer that fuses)",
+        f"value entering or leaving int8 (default: {default}; 0 quantizes every layer that fuses)",
     )
 
 
@@ -405,7 +406,8 @@ def _add_bench_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--int8", action="store_true", help="also each model's int8 copy (X_int8.onnx, or quantized)")
     parser.add_argument("--calib-data", default=None, help="--int8: YOLO dataset folder to quantize with")
     parser.add_argument("--calib-images", type=positive_int, default=64)
-    _add_min_intensity_arg(parser)
+    # A model quantized here is timed as int8 whether or not int8 pays for it: that is what the bench asks.
+    _add_min_intensity_arg(parser, default="0, for a model with no X_int8.onnx beside it")
     parser.add_argument("--threads", type=int, nargs="+", default=None, help="default: 1 and all cores")
     parser.add_argument("--repeats", type=positive_int, default=50)
     parser.add_argument("--warmup", type=int, default=5)
@@ -432,7 +434,7 @@ def _run_bench(args: argparse.Namespace) -> int:
         int8=args.int8,
         calib_data=args.calib_data,
         calib_images=args.calib_images,
-        min_intensity=_min_intensity(args),
+        min_intensity=args.int8_min_intensity or 0,
         threads=args.threads,
         repeats=args.repeats,
         warmup=args.warmup,
