@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 from edgenavmamba.data.generate import GenerateConfig, generate_dataset
-from edgenavmamba.measure import write_results
+from edgenavmamba.measure import git_commit, write_results
 
 RESULTS = Path(__file__).parent / "results"
 
@@ -30,6 +30,7 @@ def main() -> None:
     parser.add_argument("--full-out", type=Path, default=None, help="also generate the full set here")
     parser.add_argument("--out", type=Path, default=RESULTS / "dataset.json")
     args = parser.parse_args()
+    commit = git_commit()  # the code measured, whatever lands while it runs
     rows = []
     for workers in args.workers:
         with tempfile.TemporaryDirectory() as tmp:
@@ -57,7 +58,7 @@ def main() -> None:
             "images": summary["images"],
             "objects": summary["objects"],
         }
-    write_results(args.out, payload)
+    write_results(args.out, payload, commit=commit)
     print(f"wrote {args.out}")
 
 

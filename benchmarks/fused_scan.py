@@ -18,7 +18,7 @@ import torch
 from tqdm import tqdm
 from train_speed import synthetic_batch  # benchmarks/ is on sys.path when run as a script
 
-from edgenavmamba.measure import latency_stats, write_results
+from edgenavmamba.measure import git_commit, latency_stats, write_results
 from edgenavmamba.models import fused_scan
 from edgenavmamba.training import DetectorModule
 
@@ -49,6 +49,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--out", type=Path, default=RESULTS / "fused_scan.json")
     args = parser.parse_args()
+    commit = git_commit()  # the code measured, whatever lands while it runs
     if fused_scan.load_kernel() is None:
         raise SystemExit("error: the fused CPU scan cannot be built here (it needs a C++ compiler and ninja)")
     images, targets = synthetic_batch(args.batch_size, args.image_size)
@@ -74,7 +75,7 @@ def main() -> None:
         "cpus": os.cpu_count(),
         "rows": rows,
     }
-    write_results(args.out, payload)
+    write_results(args.out, payload, commit=commit)
     print(f"wrote {args.out}")
 
 

@@ -20,7 +20,7 @@ from pathlib import Path
 from edgenavmamba.edge.bench import run_bench
 from edgenavmamba.edge.quantize import MIN_QUANTIZED_REDUCTION, int8_runs, quantize_int8
 from edgenavmamba.edge.session import card_path
-from edgenavmamba.measure import write_results
+from edgenavmamba.measure import git_commit, write_results
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -33,6 +33,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=300)
     parser.add_argument("--out", type=Path, default=RESULTS / "int8_selection_bench.json")
     args = parser.parse_args()
+    commit = git_commit()  # the code measured, whatever lands while it runs
     with tempfile.TemporaryDirectory(prefix="int8-selection-") as tmp:
         selection, files = [], []
         for min_intensity in args.min_intensity:
@@ -68,7 +69,7 @@ def main() -> None:
              "intensity": r.intensity} for r in int8_runs(args.model)]  # fmt: skip
     result.update(benchmark="int8_selection", model=str(args.model), min_reduction=MIN_QUANTIZED_REDUCTION,
                   runs=runs, selection=selection)  # fmt: skip
-    write_results(args.out, result)
+    write_results(args.out, result, commit=commit)
     print(f"wrote {args.out}")
 
 

@@ -17,7 +17,7 @@ import torch
 from tqdm import tqdm
 
 from edgenavmamba.export import INPUT_NAME, export_onnx, onnx_session
-from edgenavmamba.measure import round_robin, write_results
+from edgenavmamba.measure import git_commit, round_robin, write_results
 from edgenavmamba.models import DEFAULT_D_STATE, create_detector
 
 RESULTS = Path(__file__).parent / "results"
@@ -38,6 +38,7 @@ def main() -> None:
     parser.add_argument("--torch-repeats", type=int, default=15)
     parser.add_argument("--out", type=Path, default=RESULTS / "latency.json")
     args = parser.parse_args()
+    commit = git_commit()  # the code measured, whatever lands while it runs
     torch.set_num_threads(1)
     size = (args.img_size, args.img_size)
     image = torch.randn(1, 3, *size)
@@ -72,6 +73,7 @@ def main() -> None:
     write_results(
         args.out,
         {"benchmark": "latency", "threads": 1, "batch": 1, "input_size": list(size), "rows": list(rows.values())},
+        commit=commit,
     )
     print(f"wrote {args.out}")
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from edgenavmamba.measure import write_results
+from edgenavmamba.measure import git_commit, write_results
 from edgenavmamba.models import DEFAULT_D_STATE, create_detector, list_detectors
 from edgenavmamba.models.profile import profile_model
 
@@ -26,6 +26,7 @@ def main() -> None:
     parser.add_argument("--d-states", type=int, nargs="+", default=[1, 4, 16])
     parser.add_argument("--out", type=Path, default=RESULTS / "models.json")
     args = parser.parse_args()
+    commit = git_commit()  # the code measured, whatever lands while it runs
     rows = []
     jobs = [(name, d) for name in list_detectors() for d in args.d_states]
     for name, d_state in tqdm(jobs, desc="profiling"):
@@ -34,7 +35,7 @@ def main() -> None:
         if name in PAPER:
             row["paper_params"], row["paper_macs"] = PAPER[name]
         rows.append(row)
-    write_results(args.out, {"benchmark": "models", "default_d_state": DEFAULT_D_STATE, "rows": rows})
+    write_results(args.out, {"benchmark": "models", "default_d_state": DEFAULT_D_STATE, "rows": rows}, commit=commit)
     print(f"wrote {args.out}")
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from edgenavmamba.measure import write_results
+from edgenavmamba.measure import git_commit, write_results
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"
@@ -59,6 +59,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=RESULTS / "nav_throughput.json")
     args = parser.parse_args()
+    commit = git_commit()  # the code measured, whatever lands while it runs
     # The oracle renders at the training size (96 px); the detector needs its input size (224 px).
     setups = [("oracle", "oracle", 96), ("onnx student", f"onnx:{args.detector}", 224)]
     rows = []
@@ -67,7 +68,7 @@ def main() -> None:
             rate = steps_per_second(args.scenario, detector, size, workers, args.steps, args.seed)
             rows.append({"boxes_from": label, "image_size": size, "workers": workers, "steps_per_s": rate})
             print(f"{label:13s} {size:3d} px, {workers} worker(s): {rate:7.1f} env steps/s")
-    write_results(args.out, {"benchmark": "nav_throughput", "scenario": args.scenario, "rows": rows})
+    write_results(args.out, {"benchmark": "nav_throughput", "scenario": args.scenario, "rows": rows}, commit=commit)
     print(f"wrote {args.out}")
 
 

@@ -19,7 +19,7 @@ import torch
 from tqdm import tqdm
 
 from edgenavmamba.export import onnx_session
-from edgenavmamba.measure import latency_stats, write_results
+from edgenavmamba.measure import git_commit, latency_stats, write_results
 from edgenavmamba.models.selective_scan import selective_scan_2d
 
 RESULTS = Path(__file__).parent / "results"
@@ -74,6 +74,7 @@ def main() -> None:
     parser.add_argument("--loop-repeats", type=int, default=3)
     parser.add_argument("--out", type=Path, default=RESULTS / "scan.json")
     args = parser.parse_args()
+    commit = git_commit()  # the code measured, whatever lands while it runs
     torch.set_num_threads(1)
     rows = []
     for d_state in tqdm(args.d_states, desc="d_state"):
@@ -109,7 +110,7 @@ def main() -> None:
             }
         )
         tqdm.write(f"d_state {d_state}: forward {rows[-1]['forward_speedup']:.1f}x faster than the loop")
-    write_results(args.out, {"benchmark": "scan", "threads": 1, "rows": rows})
+    write_results(args.out, {"benchmark": "scan", "threads": 1, "rows": rows}, commit=commit)
     print(f"wrote {args.out}")
 
 

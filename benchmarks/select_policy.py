@@ -15,7 +15,7 @@ import argparse
 import json
 from pathlib import Path
 
-from edgenavmamba.measure import repo_relative, write_results
+from edgenavmamba.measure import git_commit, repo_relative, write_results
 from edgenavmamba.navigation.rollout import EpisodeSetup, run_episodes_parallel
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -31,6 +31,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=ROOT / "runs" / "policy_selection.json")
     args = parser.parse_args()
+    commit = git_commit()  # the code measured, whatever lands while it runs
     config = json.loads((args.run / "config.json").read_text())
     scenario = args.scenario or config["scenario"]
     rules = config["env"].get("wrong_box_ends", "reach")
@@ -46,7 +47,7 @@ def main() -> None:
     print(f"best on validation: {best['checkpoint']} ({best['success_rate']:.1%})")
     write_results(args.out, {"benchmark": "policy_selection", "run": repo_relative(str(args.run)),
                              "scenario": scenario, "detector": "oracle", "actions": "argmax",
-                             "best": best["checkpoint"], "rows": rows})  # fmt: skip
+                             "best": best["checkpoint"], "rows": rows}, commit=commit)  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import torch
 
-from edgenavmamba.measure import latency_stats, write_results
+from edgenavmamba.measure import git_commit, latency_stats, write_results
 from edgenavmamba.training import DetectorModule, DistillationModule
 
 RESULTS = Path(__file__).parent / "results"
@@ -37,6 +37,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--out", type=Path, default=RESULTS / "train_speed.json")
     args = parser.parse_args()
+    commit = git_commit()  # the code measured, whatever lands while it runs
     images, targets = synthetic_batch(args.batch_size, args.image_size)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -72,7 +73,7 @@ def main() -> None:
             print(f"{name}: {stats['p50_ms'] / 1e3:.2f} s/step")
     payload = {"benchmark": "train_speed", "batch_size": args.batch_size, "image_size": args.image_size,
                "threads": torch.get_num_threads(), "cpus": os.cpu_count(), "rows": rows}  # fmt: skip
-    write_results(args.out, payload)
+    write_results(args.out, payload, commit=commit)
     print(f"wrote {args.out}")
 
 

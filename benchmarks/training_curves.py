@@ -17,7 +17,7 @@ import json
 import sys
 from pathlib import Path
 
-from edgenavmamba.measure import atomic_output, write_results
+from edgenavmamba.measure import atomic_output, git_commit, write_results
 
 RUNS = Path("runs")
 
@@ -96,6 +96,7 @@ def main() -> int:
     parser.add_argument("--out", type=Path, default=RUNS / "training_curves.json")
     parser.add_argument("--plot", type=Path, default=None)
     args = parser.parse_args()
+    commit = git_commit()  # the code measured, whatever lands while it runs
     curves = {}
     for name in args.runs:
         folder = RUNS / name
@@ -103,7 +104,7 @@ def main() -> int:
             print(f"training_curves: error: {folder}: no such run", file=sys.stderr)
             return 2
         curves[name] = {"points": read_curve(folder), "final_test": final_test(folder)}
-    write_results(args.out, {"benchmark": "training_curves", "runs": curves})
+    write_results(args.out, {"benchmark": "training_curves", "runs": curves}, commit=commit)
     print(f"wrote {args.out}")
     if args.plot:
         print(f"wrote {plot(curves, args.plot)}")

@@ -85,3 +85,17 @@ def test_python_defaults_of_bench_and_ablate_write_under_runs() -> None:
     defaults = inspect.signature(run_study).parameters
     assert str(defaults["out"].default).startswith("runs/") and str(defaults["plot"].default).startswith("runs/")
     assert DEFAULT_OUT.parts[0] == "runs"
+
+
+def test_every_benchmark_records_the_commit_it_started_on() -> None:
+    """A benchmark runs for minutes; what lands meanwhile must not be credited with its figures."""
+    late = []
+    for script in sorted((ROOT / "benchmarks").glob("*.py")):
+        body = script.read_text().split("\ndef ", 1)[-1]  # the code after the imports
+        call = body.find("write_results(")
+        if call < 0:
+            continue
+        start = body.find("commit = git_commit()")
+        if start < 0 or start > call or "commit=commit" not in body[call:]:
+            late.append(script.name)
+    assert not late, f"{late} read the commit when they write: read it first and pass write_results(..., commit=)"
