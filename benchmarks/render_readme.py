@@ -530,8 +530,24 @@ def _int8_table(name: str, label: str) -> Callable[[], str | None]:
     return table
 
 
+def int8_sensitivity_table() -> str | None:
+    """The int8 edge student's drop with one module kept float at a time (``benchmarks/int8_sensitivity.py``)."""
+    record = _load("int8_sensitivity")
+    if record is None:
+        return None
+    fp32 = record["fp32"]
+    rows = [["fp32", "", "", f"{fp32['map50']:.4f}", f"{fp32['map50_95']:.4f}", ""]]
+    for r in record["rows"]:
+        kept = "none" if r["kept_float"] is None else f"`{r['kept_float']}`"
+        rows.append(["int8", r["calibration"], kept, f"{r['map50']:.4f}", f"{r['map50_95']:.4f}",
+                     f"{r['drop_map50_95']:+.4f}"])  # fmt: skip
+    header = ["precision", "calibration", "kept float", "mAP@0.5", "mAP@0.5:0.95", "drop mAP@0.5:0.95"]
+    return _table(header, rows) + _provenance(record)
+
+
 TABLES: dict[str, Callable[[], str | None]] = {
     "int8_hybrid": _int8_table("int8_hybrid_accuracy", "hybrid student ONNX"),
+    "int8_sensitivity": int8_sensitivity_table,
     "edge": _bench_table("edge_bench"),
     "edge_summary": edge_summary_table,  # the README's: one thread, fp32 beside int8
     "edge_variants": _bench_table("edge_variants_bench"),  # the paper's student against the strided ones
