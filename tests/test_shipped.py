@@ -103,8 +103,9 @@ def test_the_edge_student_finds_the_boxes_of_unseen_images(small_set: Path) -> N
     int8 = evaluate(HYBRID_STUDENT_INT8, small_set)
     assert fp32["images"] == 24
     assert fp32["map50"] >= 0.85 and fp32["map50_95"] >= 0.6, fp32
-    # int8 of every fusing layer: mAP@0.5 holds, mAP@0.5:0.95 drops about 0.04 (the 0.01 goal is open).
-    assert abs(int8["map50"] - fp32["map50"]) <= 0.02 and fp32["map50_95"] - int8["map50_95"] <= 0.06
+    # int8 of the backbone, the head float: within 0.01 of fp32 on the 550 test images; 24 images are noisier.
+    drops = fp32["map50"] - int8["map50"], fp32["map50_95"] - int8["map50_95"]
+    assert max(abs(d) for d in drops) <= 0.02, drops
 
 
 def test_the_one_box_policy_reaches_the_goal_on_fixed_seeds(tmp_path: Path, monkeypatch, capsys) -> None:
