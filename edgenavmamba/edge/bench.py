@@ -305,7 +305,7 @@ def run_bench(
 
 
 def _measure(entries, threads, repeats, warmup, reader, min_block_s, idle_w, progress) -> list[dict[str, Any]]:
-    from edgenavmamba.measure import round_robin
+    from edgenavmamba.measure import repo_relative, round_robin
 
     rng = np.random.default_rng(0)
     prepared = {}
@@ -349,7 +349,7 @@ def _measure(entries, threads, repeats, warmup, reader, min_block_s, idle_w, pro
                     "cpu_ms_per_inference": s["cpu_ms"],
                     "repeats": s["repeats"],
                     "file": entry.path.name,
-                    "source": str(entry.source) if entry.source else None,
+                    "source": repo_relative(str(entry.source)) if entry.source else None,  # no machine paths
                     "file_mb": entry.path.stat().st_size / BYTES_PER_MB,
                     **figures,
                     "input_size": list(x.shape[2:]),
