@@ -431,6 +431,19 @@ def nav_throughput_table() -> str | None:
     return _table(["boxes from", "render size", "workers", "env steps/s"], rows) + _provenance(record)
 
 
+def ppo_throughput_table() -> str | None:
+    record = _load("ppo_throughput")
+    if record is None:
+        return None
+    base = next((r["steps_per_s"] for r in record["rows"] if r["n_envs"] == 8), record["rows"][0]["steps_per_s"])
+    rows = []
+    for r in record["rows"]:
+        rate = r["steps_per_s"]
+        rows.append([str(r["n_envs"]), str(r["n_steps"]), f"{r['timesteps']:,}", f"{rate:.0f}", f"{rate / base:.2f}"])
+    header = ["env workers", "n_steps", "timesteps", "PPO steps/s", "vs 8 workers"]
+    return _table(header, rows) + _provenance(record)
+
+
 def _bench_table(name: str) -> Callable[[], str | None]:
     """The table of one ``edgenav bench`` run (its models timed side by side, round-robin)."""
 
@@ -552,6 +565,7 @@ TABLES: dict[str, Callable[[], str | None]] = {
     "edge_summary": edge_summary_table,  # the README's: one thread, fp32 beside int8
     "edge_variants": _bench_table("edge_variants_bench"),  # the paper's student against the strided ones
     "nav_throughput": nav_throughput_table,
+    "ppo_throughput": ppo_throughput_table,
     "shipped_hybrid": _shipped_table("shipped_hybrid_weights", "hybrid_student", "edgenavmamba_student_hybrid"),
     "detection": detection_table,
     "detector_accuracy": detector_accuracy_table,

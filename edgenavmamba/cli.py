@@ -291,7 +291,7 @@ def _add_export_args(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--int8-calibration",
-        choices=["minmax", "percentile", "entropy"],
+        choices=["minmax", "percentile", "entropy"],  # edge.quantize.CALIBRATION_METHODS (not imported here)
         default="minmax",
         help="--int8: how activation ranges are calibrated (onnxruntime's CalibrationMethod; default minmax)",
     )

@@ -24,6 +24,7 @@ from edgenavmamba.cli import main
 from edgenavmamba.edge import EdgePipeline, MissingModelCardWarning, OnnxDetector, box_state, frames
 from edgenavmamba.edge import power as pw
 from edgenavmamba.edge.quantize import (
+    CALIBRATION_METHODS,
     QUANTIZED_OP_TYPES,
     activations_after,
     int8_runs,
@@ -360,6 +361,14 @@ def test_int8_keeps_the_named_modules_float_and_records_its_calibration(edge, tm
     error = capsys.readouterr().err
     assert "no layer of module 'head.predcit'" in error and len(error.strip().splitlines()) == 1
     assert not out.exists()
+
+
+def test_the_cli_offers_every_calibration_method_the_quantizer_knows() -> None:
+    from edgenavmamba.cli import build_parser
+
+    export = build_parser()._subparsers._group_actions[0].choices["export"]
+    option = next(action for action in export._actions if "--int8-calibration" in action.option_strings)
+    assert option.choices == list(CALIBRATION_METHODS) and option.default in CALIBRATION_METHODS
 
 
 @pytest.fixture(scope="module")

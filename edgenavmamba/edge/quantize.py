@@ -377,8 +377,8 @@ def quantize_int8(
         source_graph = onnx.load(str(source), load_external_data=False).graph
         candidates = {n.name for n in source_graph.node if n.op_type in op_types}
         relus = {n.name for n in source_graph.node if n.op_type == "Relu"}
-        kept_float = sorted(set(depthwise_convs(source) + low_gain_nodes(source, op_types, min_intensity)))
-        kept_float = sorted({*kept_float, *_nodes_of_modules(source_graph, keep_float, model)})
+        kept_float = sorted({*depthwise_convs(source), *low_gain_nodes(source, op_types, min_intensity),
+                             *_nodes_of_modules(source_graph, keep_float, model)})  # fmt: skip
         for _ in range(MAX_FUSION_PASSES):
             folded = set(activations_after(source, candidates - set(kept_float)))
             with contextlib.redirect_stdout(io.StringIO()):
