@@ -15,7 +15,6 @@ import re
 import statistics
 import sys
 from collections.abc import Callable
-from functools import partial
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -188,14 +187,19 @@ def _boxes_from(detector: str) -> str:
     return f"{Path(path).stem.removeprefix('edgenavmamba_')} ({kind.upper() if kind == 'onnx' else kind})"
 
 
-def nav_variants_table(name: str = "nav_variants") -> str | None:
-    """Issue 17's tables: policy memory, task rules and curricula side by side at equal timesteps
-    (oracle, argmax), from a ``benchmarks/nav_variants.py`` results file."""
-    record = _load(name)
-    if record is None:
+#: ``benchmarks/nav_variants.py`` runs whose rows share one table: the same held-out episodes at
+#: equal timesteps, each file with its own provenance line.
+NAV_VARIANTS_FILES = ("nav_variants", "nav_variants_curriculum", "nav_variants_lstm")
+
+
+def nav_variants_table(names: tuple[str, ...] = NAV_VARIANTS_FILES) -> str | None:
+    """Issue 17's table: policy memory, task rules and curricula side by side at equal timesteps
+    (oracle, argmax), from ``benchmarks/nav_variants.py`` results files."""
+    records = [record for record in map(_load, names) if record is not None]
+    if not records:
         return None
     rows = []
-    for r in record["rows"]:
+    for r in (row for record in records for row in record["rows"]):
         memory = r["memory"]
         kind = {"none": "none", "stack": f"stack of {memory.get('frames')}", "lstm": f"LSTM {memory.get('hidden')}"}
         rows.append(
@@ -216,7 +220,7 @@ def nav_variants_table(name: str = "nav_variants") -> str | None:
     header = ["variant", "memory", "MLP", "wrong box ends at", "timesteps", "PPO wall time", "steps/s",
               "success, last 100 training episodes", "success, held-out (oracle)", "goal blocked at start",
               "clear", "outcomes"]  # fmt: skip
-    return _table(header, rows) + _provenance(record)
+    return _table(header, rows) + "".join(_provenance(record) for record in records)
 
 
 def navigation_table() -> str | None:
@@ -573,8 +577,7 @@ TABLES: dict[str, Callable[[], str | None]] = {
     "edge_student_seeds": edge_student_seeds_table,
     "ablations": ablations_table,
     "navigation": navigation_table,
-    "nav_variants": partial(nav_variants_table, "nav_variants"),
-    "nav_variants_curriculum": partial(nav_variants_table, "nav_variants_curriculum"),
+    "nav_variants": nav_variants_table,
     "models": _models_table(d_states=False),
     "models_d_state": _models_table(d_states=True),
     "latency": latency_table,
