@@ -189,7 +189,7 @@ def _boxes_from(detector: str) -> str:
 
 #: ``benchmarks/nav_variants.py`` runs whose rows share one table: the same held-out episodes at
 #: equal timesteps, each file with its own provenance line.
-NAV_VARIANTS_FILES = ("nav_variants", "nav_variants_curriculum", "nav_variants_lstm")
+NAV_VARIANTS_FILES = ("nav_variants", "nav_variants_mlp256", "nav_variants_lstm", "nav_variants_curriculum")
 
 
 def nav_variants_table(names: tuple[str, ...] = NAV_VARIANTS_FILES) -> str | None:
