@@ -70,6 +70,17 @@ def test_the_seeds_study_repeats_the_shipped_recipe_at_three_seeds() -> None:
     assert all(r.configs == ["edge_student.yaml"] for r in study.runs)
 
 
+def test_the_kd_study_trains_its_teacher_before_the_students_that_read_it() -> None:
+    study, _ = load_study("recipes/kd.yaml")
+    teacher, *students = study.runs
+    assert teacher.name == "teacher_converging" and study.split == "test" and not study.navigate
+    for student in students:
+        teacher_checkpoint = student.overrides["model.init_args.teacher_checkpoint"]
+        assert teacher_checkpoint == "runs/teacher_converging/checkpoints/best.ckpt"
+        assert student.configs == ["student.yaml", "recipes/converging.yaml"] and student.max_epochs is None
+    assert study.max_epochs == 24  # the edge student's budget (recipes/edge_student_seeds.yaml)
+
+
 def test_a_row_names_the_val_score_its_checkpoint_was_chosen_on() -> None:
     state = {"monitor": "val/map50_95", "best_model_score": torch.tensor(0.861), "mode": "max"}
     checkpoint = {"callbacks": {"LearningRateMonitor": {}, "ModelCheckpoint{'monitor': 'val/map50_95'}": state}}
@@ -83,6 +94,8 @@ def test_a_row_names_the_val_score_its_checkpoint_was_chosen_on() -> None:
         ("recipes/study.yaml", "recipe_paper", {"optimizer": "adam", "lr": 1e-4, "lr_schedule": "plateau"}),
         ("ablations/study.yaml", "student_hybrid_seed2", {"model": "edgenavmamba_student_hybrid"}),
         ("ablations/study.yaml", "student_d4", {"model_kwargs": {"d_state": 4, "scan_backend": "fused"}}),
+        ("recipes/kd.yaml", "teacher_converging", {"model": "edgenavmamba_teacher", "optimizer": "adamw"}),
+        ("recipes/kd.yaml", "edge_student_kd_logits", {"model": "edgenavmamba_student_hybrid", "lambda_feat": 0.0}),
     ],
 )
 def test_shipped_study_rows_parse_into_the_config_they_name(study_file, name, expected, tmp_path, monkeypatch, capsys):
@@ -96,5 +109,10 @@ def test_shipped_study_rows_parse_into_the_config_they_name(study_file, name, ex
     config = yaml.safe_load(capsys.readouterr().out)
     assert expected.items() <= config["model"]["init_args"].items()
     assert config["trainer"]["logger"][0]["init_args"]["name"] == name
+    if study_file == "recipes/kd.yaml":  # the converging recipe, the edge student's, on any base config
+        recipe = {"lr": 1e-3, "weight_decay": 0.05, "lr_schedule": "cosine"}
+        assert recipe.items() <= config["model"]["init_args"].items()
+        callbacks = [c["class_path"].rsplit(".", 1)[-1] for c in config["trainer"]["callbacks"]]
+        assert callbacks[0] == "WarmupEMA" and "ModelCheckpoint" in callbacks
     if name.endswith("seed2"):
         assert config["seed_everything"] == 2 and config["data"]["init_args"]["seed"] == 2
