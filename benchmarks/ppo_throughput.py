@@ -1,13 +1,14 @@
 """PPO training throughput against the number of env workers: does more workers than cores pay?
 
     python benchmarks/ppo_throughput.py --config nav/variants/three_boxes_stack8_blocked.yaml \\
-        --n-envs 2 4 8 16 --updates 8
+        --n-envs 2 4 8 16 --updates 8 --out benchmarks/results/ppo_throughput.json
 
 Each row trains the config's PPO from scratch for ``--updates`` updates of the config's rollout
 (``n_steps x n_envs`` steps, kept equal across rows by setting ``n_steps``), with oracle boxes, no
 evaluation and one learner thread, in a temporary folder. Steps/s is SB3's ``time/fps`` at the last
-update (env steps and learning, from the first reset). The rows run one after another in one
-process, so their ratios compare. Writes benchmarks/results/ppo_throughput.json.
+update: every rollout's env steps and all but the last update's learning, from the first reset.
+The rows run one after another in one process, so their ratios compare. Writes ``--out``
+(default runs/ppo_throughput.json).
 """
 
 from __future__ import annotations

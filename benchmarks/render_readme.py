@@ -439,12 +439,13 @@ def ppo_throughput_table() -> str | None:
     record = _load("ppo_throughput")
     if record is None:
         return None
-    base = next((r["steps_per_s"] for r in record["rows"] if r["n_envs"] == 8), record["rows"][0]["steps_per_s"])
+    base = next((r for r in record["rows"] if r["n_envs"] == 8), record["rows"][0])
     rows = []
     for r in record["rows"]:
         rate = r["steps_per_s"]
-        rows.append([str(r["n_envs"]), str(r["n_steps"]), f"{r['timesteps']:,}", f"{rate:.0f}", f"{rate / base:.2f}"])
-    header = ["env workers", "n_steps", "timesteps", "PPO steps/s", "vs 8 workers"]
+        rows.append([str(r["n_envs"]), str(r["n_steps"]), f"{r['timesteps']:,}", f"{rate:.0f}",
+                     f"{rate / base['steps_per_s']:.2f}"])  # fmt: skip
+    header = ["env workers", "n_steps", "timesteps", "PPO steps/s", f"vs {base['n_envs']} workers"]
     return _table(header, rows) + _provenance(record)
 
 

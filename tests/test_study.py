@@ -112,7 +112,9 @@ def test_shipped_study_rows_parse_into_the_config_they_name(study_file, name, ex
     if study_file == "recipes/kd.yaml":  # the converging recipe, the edge student's, on any base config
         recipe = {"lr": 1e-3, "weight_decay": 0.05, "lr_schedule": "cosine"}
         assert recipe.items() <= config["model"]["init_args"].items()
-        callbacks = [c["class_path"].rsplit(".", 1)[-1] for c in config["trainer"]["callbacks"]]
-        assert callbacks[0] == "WarmupEMA" and "ModelCheckpoint" in callbacks
+        callbacks = {c["class_path"].rsplit(".", 1)[-1]: c.get("init_args", {}) for c in config["trainer"]["callbacks"]}
+        assert list(callbacks) == ["WarmupEMA", "ModelCheckpoint", "LearningRateMonitor", "Timer", "ExportCallback"]
+        assert callbacks["ModelCheckpoint"]["dirpath"] == f"runs/{name}/checkpoints"
+        assert callbacks["ExportCallback"]["dirpath"] == f"runs/{name}/export"
     if name.endswith("seed2"):
         assert config["seed_everything"] == 2 and config["data"]["init_args"]["seed"] == 2

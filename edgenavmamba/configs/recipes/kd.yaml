@@ -1,7 +1,7 @@
 # KD at convergence: the teacher trained with the converging recipe, then the edge student
 # (edgenavmamba_student_hybrid) distilled from it with the edge student's recipe and budget
 # (24 epochs), with both KD terms and with each alone. The no-KD edge student at the same recipe,
-# budget and seed is recipes/edge_student_seeds.yaml's edge_student_seed0 (runs/edge_student_seed0);
+# budget and seed is recipes/edge_student_seeds.yaml's seed 0, edge_student (runs/edge_student);
 # its seeds give the spread a KD gain must beat. Rows are scored on the held-out test split.
 #   edgenav ablate --config recipes/kd.yaml --out benchmarks/results/kd.json --plot ''
 #   edgenav ablate --config recipes/kd.yaml --only teacher_converging --out benchmarks/results/kd.json --plot ''
