@@ -558,7 +558,8 @@ def _run_navigate(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(result, indent=2))
     else:
-        print(f"{args.scenario} with {detector}: success {result['success_rate']:.1%} over {args.episodes} "
+        shown = detector if args.detector else f"the shipped detector ({DEFAULT_DETECTOR.name})"  # no machine path
+        print(f"{args.scenario} with {shown}: success {result['success_rate']:.1%} over {args.episodes} "
               f"episodes (seeds from {args.seed}), mean {result['mean_steps']:.1f} steps")  # fmt: skip
         print(format_summary(result))
     return 0

@@ -6,6 +6,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+import edgenavmamba
 from edgenavmamba.cli import main
 
 TINY = """
@@ -159,6 +160,14 @@ def test_navigate_reports_the_blocked_and_clear_layouts(tmp_path: Path, monkeypa
     assert main(args) == 0
     out = capsys.readouterr().out.splitlines()
     assert out[0].startswith("three_boxes with oracle: success") and out[-2].startswith("goal blocked")
+
+
+def test_navigate_names_the_shipped_detector_without_a_machine_path(tmp_path: Path, monkeypatch, capsys) -> None:
+    monkeypatch.chdir(tmp_path)  # the shipped policy and detector
+    assert main(["navigate", "--scenario", "one_box", "--episodes", "1", "--workers", "1"]) == 0
+    first = capsys.readouterr().out.splitlines()[0]
+    assert first.startswith("one_box with the shipped detector (edgenavmamba_student_hybrid.onnx): success")
+    assert str(Path(edgenavmamba.__file__).parent) not in first
 
 
 def test_every_command_defaults_to_one_detector() -> None:
