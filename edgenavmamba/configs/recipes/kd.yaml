@@ -18,18 +18,12 @@ runs:
     max_epochs: 12
   - name: edge_student_kd
     configs: [student.yaml, recipes/converging.yaml]
-    overrides:
+    overrides: &distil_edge_student  # the edge student, from the teacher above
       model.init_args.model: edgenavmamba_student_hybrid
       model.init_args.teacher_checkpoint: runs/teacher_converging/checkpoints/best.ckpt
   - name: edge_student_kd_logits  # the KL term alone
     configs: [student.yaml, recipes/converging.yaml]
-    overrides:
-      model.init_args.model: edgenavmamba_student_hybrid
-      model.init_args.teacher_checkpoint: runs/teacher_converging/checkpoints/best.ckpt
-      model.init_args.lambda_feat: 0.0
+    overrides: {<<: *distil_edge_student, model.init_args.lambda_feat: 0.0}
   - name: edge_student_kd_features  # the feature term alone
     configs: [student.yaml, recipes/converging.yaml]
-    overrides:
-      model.init_args.model: edgenavmamba_student_hybrid
-      model.init_args.teacher_checkpoint: runs/teacher_converging/checkpoints/best.ckpt
-      model.init_args.lambda_kd: 0.0
+    overrides: {<<: *distil_edge_student, model.init_args.lambda_kd: 0.0}

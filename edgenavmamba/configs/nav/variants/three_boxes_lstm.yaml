@@ -1,5 +1,6 @@
 # Three boxes, a policy with recurrent memory: sb3-contrib's RecurrentPPO, a 64-unit LSTM before a
-# 64x64 MLP and the paper's minibatch of 128; otherwise the stack8 variant. It trains and evaluates in Python only (no ONNX export).
+# 64x64 MLP and the paper's minibatch of 128; otherwise the stack8 variant. It trains and evaluates
+# in Python only (no ONNX export).
 #   edgenav navigate train --config nav/variants/three_boxes_lstm.yaml
 scenario: three_boxes
 seed: 0
