@@ -225,3 +225,37 @@ def test_a_blocked_fraction_the_env_cannot_draw_is_a_config_error(tmp_path: Path
     path.write_text(yaml.safe_dump({"scenario": scenario, "env": env}))
     with pytest.raises(EdgeNavError, match=message):
         load_nav_config(path).check(str(path))
+
+
+def test_a_variant_lists_only_what_differs_from_its_base(tmp_path: Path) -> None:
+    from edgenavmamba.navigation.config import load_nav_config
+
+    base = load_nav_config("nav/variants/three_boxes_stack8.yaml")
+    blocked = load_nav_config("nav/variants/three_boxes_stack8_blocked.yaml")
+    assert blocked.env.blocked_fraction == 0.5 and blocked.total_timesteps == 1_000_000
+    assert blocked.env.image_size == base.env.image_size and blocked.ppo == base.ppo
+    variant_text = "base: nav/variants/three_boxes_stack8.yaml\nmemory: {kind: none, frames: null}\n"
+    (tmp_path / "variant.yaml").write_text(variant_text + "env: {max_episode_steps: 200}\n")
+    variant = load_nav_config(tmp_path / "variant.yaml")
+    assert variant.memory.kind == "none" and variant.memory.frames is None
+    assert variant.env.max_episode_steps == 200 and variant.env.image_size == base.env.image_size
+    assert variant.policy == base.policy
+
+
+@pytest.mark.parametrize(
+    "files, message",
+    [
+        ({"a.yaml": "base: b.yaml\n", "b.yaml": "base: a.yaml\n"}, "loops back"),
+        ({"a.yaml": "base: [b.yaml]\n"}, "'base' must be a config path"),
+        ({"a.yaml": "base: nowhere.yaml\n"}, "nowhere.yaml: no such config"),
+        ({"a.yaml": "base: b.yaml\n", "b.yaml": "ppo: {learnin_rate: 0.1}\n"}, "unknown key"),
+    ],
+)
+def test_a_bad_base_is_a_one_line_error(tmp_path: Path, files: dict, message: str) -> None:
+    from edgenavmamba.errors import EdgeNavError
+    from edgenavmamba.navigation.config import load_nav_config
+
+    for name, text in files.items():
+        (tmp_path / name).write_text(text)
+    with pytest.raises(EdgeNavError, match=message):
+        load_nav_config(tmp_path / "a.yaml")

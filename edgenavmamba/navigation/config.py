@@ -8,6 +8,14 @@ memoryless PPO policy (SB3's default ``[64, 64]`` MLP on the 18-value state):
     policy: {net_arch: [256, 256]}      # the actor's and the critic's hidden layers
     memory: {kind: stack, frames: 4}    # the last 4 states, stacked (SB3's VecFrameStack)
     memory: {kind: lstm, hidden: 64}    # sb3-contrib's RecurrentPPO with a 64-unit LSTM
+
+A variant names the config it changes with ``base:`` and lists only what differs; sections merge
+key by key, and ``null`` puts a key back to its default:
+
+.. code-block:: yaml
+
+    base: three_boxes_stack8.yaml       # beside this file, or a shipped name (nav/...)
+    env: {blocked_fraction: 0.5}
 """
 
 from __future__ import annotations
@@ -132,9 +140,33 @@ class NavTrainConfig:
             raise EdgeNavError(f"{where}: {problem}")
 
 
-def load_nav_config(path: str | Path) -> NavTrainConfig:
-    """A config file, or a shipped one by name (``nav/three_boxes.yaml``)."""
+def _merged(base: dict, overlay: dict) -> dict:
+    """``base`` with ``overlay``'s keys on top, sections (mappings) merged key by key."""
+    merged = dict(base)
+    for key, value in overlay.items():
+        both_sections = isinstance(value, dict) and isinstance(merged.get(key), dict)
+        merged[key] = _merged(merged[key], value) if both_sections else value
+    return merged
+
+
+def _load_with_base(path: str | Path, seen: tuple[Path, ...] = ()) -> tuple[dict, Path]:
+    """A config's values on top of its ``base:`` chain's, and the config's resolved path."""
     values, path = load_yaml_file(path, folder="nav")
+    if path.resolve() in seen:
+        raise EdgeNavError(f"{path}: 'base' loops back to this file; a base must not name its variant")
+    base = values.pop("base", None)
+    if base is None:
+        return values, path
+    if not isinstance(base, str):
+        raise EdgeNavError(f"{path}: 'base' must be a config path such as three_boxes_stack8.yaml, got {base!r}")
+    beside = path.parent / base
+    base_values, _ = _load_with_base(beside if beside.exists() else base, (*seen, path.resolve()))
+    return _merged(base_values, values), path
+
+
+def load_nav_config(path: str | Path) -> NavTrainConfig:
+    """A config file, or a shipped one by name (``nav/three_boxes.yaml``), on top of its ``base:``."""
+    values, path = _load_with_base(path)
     config = build_dataclass(NavTrainConfig, values, str(path))
     config.check(str(path))
     return config
