@@ -234,13 +234,18 @@ def _add_evaluate_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--split", default="val", help="the split to score: val (default) or test")
     parser.add_argument("--image-size", type=int, default=None, help="default: the ONNX input's, or 224")
     parser.add_argument("--batch-size", type=int, default=16)
+    parser.add_argument("--pr-curve", type=Path, default=None, help="also plot each class's PR curve to this PNG")
     parser.add_argument("--json", action="store_true")
 
 
 def _run_evaluate(args: argparse.Namespace) -> int:
-    from edgenavmamba.evaluate import evaluate
+    from edgenavmamba.evaluate import evaluate, plot_pr_curves
 
-    result = evaluate(args.weights, args.data, args.image_size, args.batch_size, args.split)
+    if args.pr_curve is not None and args.pr_curve.suffix.lower() != ".png":
+        raise EdgeNavError(f"--pr-curve {args.pr_curve}: the plot is a PNG; name a .png file")
+    result = evaluate(args.weights, args.data, args.image_size, args.batch_size, args.split, args.pr_curve is not None)
+    if args.pr_curve is not None:
+        print(f"wrote {plot_pr_curves(result, args.pr_curve)}", file=sys.stderr if args.json else sys.stdout)
     if args.json:
         print(json.dumps(result, indent=2))
         return 0

@@ -109,10 +109,66 @@ def recall_by_side(hits: list[torch.Tensor], targets: list[dict], image_size: in
     return out
 
 
+def pr_curves(result50: dict, names: list[str]) -> dict:
+    """Per class, COCO's interpolated precision at 101 recall points at IoU 0.5, and the confidence
+    at each point, from torchmetrics' ``extended_summary`` (all areas, 100 detections an image)."""
+    precision, scores = result50["precision"][0, :, :, 0, -1], result50["scores"][0, :, :, 0, -1]
+    curves = {}
+    for column, label in enumerate(result50["classes"].reshape(-1).tolist()):
+        if precision[:, column].min() < 0:  # -1: no box of this class in the split
+            continue
+        curves[names[int(label)]] = {
+            "precision": [round(float(v), 4) for v in precision[:, column]],
+            "scores": [round(float(v), 4) for v in scores[:, column]],
+        }
+    return {"iou": 0.5, "recall": [round(r / 100, 2) for r in range(101)], "per_class": curves}
+
+
+def plot_pr_curves(result: dict, out: str | Path) -> Path:
+    """Precision against recall per class at IoU 0.5, each with its AP and a dot where a
+    deployment's confidence threshold (0.25) puts it."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from edgenavmamba.measure import atomic_output
+
+    curves = result["pr_curve"]
+    figure, axes = plt.subplots(figsize=(5.5, 4.5), dpi=120)
+    for name, curve in curves["per_class"].items():
+        ap50 = result["per_class"][name]["ap50"]
+        line = axes.plot(curves["recall"], curve["precision"], label=f"{name} (AP@0.5 {ap50:.3f})")[0]
+        kept = [i for i, score in enumerate(curve["scores"]) if score >= CONF_THRESHOLD]
+        if kept:
+            axes.scatter([curves["recall"][kept[-1]]], [curve["precision"][kept[-1]]], color=line.get_color(), zorder=3)
+    axes.set_xlabel("recall")
+    axes.set_ylabel("precision")
+    axes.set_xlim(0, 1.01)
+    axes.set_ylim(0, 1.01)
+    axes.grid(alpha=0.3)
+    title = f"{Path(result['weights']).name}, {result['split']} split: mAP@0.5 {result['map50']:.3f}"
+    axes.set_title(title, fontsize=9)
+    axes.legend(title=f"IoU 0.5; dot: confidence {CONF_THRESHOLD}", fontsize=8, title_fontsize=8, loc="lower left")
+    figure.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_output(out) as tmp:
+        figure.savefig(tmp, format="png")
+    plt.close(figure)
+    return out
+
+
 def evaluate(
-    weights: str | Path, data: str | Path, image_size: int | None = None, batch_size: int = 16, split: str = "val"
+    weights: str | Path,
+    data: str | Path,
+    image_size: int | None = None,
+    batch_size: int = 16,
+    split: str = "val",
+    with_pr_curve: bool = False,
 ) -> dict:
-    """mAP@0.5, mAP@0.5:0.95, per-class AP and recall by box side on one split of a YOLO folder.
+    """mAP@0.5, mAP@0.5:0.95, per-class AP and recall by box side on one split of a YOLO folder
+    (and, ``with_pr_curve``, each class's precision-recall curve at IoU 0.5: :func:`pr_curves`).
 
     Recall is counted at the decoding thresholds a deployment uses (confidence 0.25, NMS IoU 0.45):
     a box is found when a detection of its class overlaps it by IoU 0.5.
@@ -131,7 +187,11 @@ def evaluate(
     val = YoloDetectionDataset(samples, num_classes=len(dataset.names), image_size=image_size)
     metric = MeanAveragePrecision(box_format="xyxy", class_metrics=True, backend="faster_coco_eval")
     metric50 = MeanAveragePrecision(
-        box_format="xyxy", iou_thresholds=[0.5], class_metrics=True, backend="faster_coco_eval"
+        box_format="xyxy",
+        iou_thresholds=[0.5],
+        class_metrics=True,
+        backend="faster_coco_eval",
+        extended_summary=with_pr_curve,
     )
     hits: list[torch.Tensor] = []
     all_targets: list[dict] = []
@@ -159,7 +219,7 @@ def evaluate(
             strict=True,
         )
     }
-    return {
+    report = {
         "weights": str(weights),
         "data": str(data),
         "split": split,
@@ -169,3 +229,6 @@ def evaluate(
         "per_class": per_class,
         "recall_by_side": recall_by_side(hits, all_targets, image_size),
     }
+    if with_pr_curve:
+        report["pr_curve"] = pr_curves(result50, dataset.names)
+    return report

@@ -1,5 +1,6 @@
 """edgenav evaluate and edgenav export: checkpoint and ONNX agree; bad weights are clear errors."""
 
+import itertools
 import json
 import shutil
 from pathlib import Path
@@ -185,3 +186,21 @@ def test_detector_box_providers_agree_between_onnx_and_checkpoint(trained) -> No
     assert found > 0
     with pytest.raises(Exception, match="unknown detector"):
         make_provider("yolo:x")
+
+
+def test_pr_curves_average_to_the_ap_and_plot(trained, tmp_path: Path, capsys) -> None:
+    ckpt, _, data = trained
+    result = evaluate(ckpt, data, image_size=SIZE, with_pr_curve=True)
+    curves = result["pr_curve"]
+    assert curves["iou"] == 0.5 and len(curves["recall"]) == 101
+    assert set(curves["per_class"]) == set(result["per_class"])
+    for name, curve in curves["per_class"].items():
+        precision = curve["precision"]
+        assert all(a >= b for a, b in itertools.pairwise(precision)), name  # COCO interpolates
+        assert abs(sum(precision) / 101 - result["per_class"][name]["ap50"]) <= 1e-3, name  # AP is its mean
+    out = tmp_path / "pr.png"
+    args = ["evaluate", "--weights", str(ckpt), "--data", str(data), "--image-size", str(SIZE), "--pr-curve", str(out)]
+    assert main(args) == 0
+    assert out.read_bytes().startswith(b"\x89PNG") and f"wrote {out}" in capsys.readouterr().out
+    assert main([*args[:-1], str(tmp_path / "pr.jpg")]) == 2
+    assert "name a .png file" in capsys.readouterr().err
