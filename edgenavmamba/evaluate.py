@@ -138,7 +138,9 @@ def plot_pr_curves(result: dict, out: str | Path) -> Path:
     figure, axes = plt.subplots(figsize=(5.5, 4.5), dpi=120)
     for name, curve in curves["per_class"].items():
         ap50 = result["per_class"][name]["ap50"]
-        line = axes.plot(curves["recall"], curve["precision"], label=f"{name} (AP@0.5 {ap50:.3f})")[0]
+        color = name if matplotlib.colors.is_color_like(name) else None  # a class "red" is drawn red
+        label = f"{name} (AP@0.5 {ap50:.3f})"
+        line = axes.plot(curves["recall"], curve["precision"], color=color, label=label)[0]
         kept = [i for i, score in enumerate(curve["scores"]) if score >= CONF_THRESHOLD]
         if kept:
             axes.scatter([curves["recall"][kept[-1]]], [curve["precision"][kept[-1]]], color=line.get_color(), zorder=3)
