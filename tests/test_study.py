@@ -58,7 +58,7 @@ def test_the_shipped_recipe_study_loads_and_differs_row_by_row() -> None:
     assert study.split == "test" and not study.navigate
     names = [r.name for r in study.runs]
     assert names[:2] == ["recipe_new", "recipe_paper"] and len(set(names)) == len(names)
-    changes = [(tuple(sorted(r.overrides.items())), tuple(r.without_callbacks)) for r in study.runs]
+    changes = [(yaml.safe_dump(r.overrides, sort_keys=True), tuple(r.without_callbacks)) for r in study.runs]
     assert len(set(changes)) == len(changes)
 
 
@@ -92,6 +92,7 @@ def test_a_row_names_the_val_score_its_checkpoint_was_chosen_on() -> None:
     ("study_file", "name", "expected"),
     [
         ("recipes/study.yaml", "recipe_paper", {"optimizer": "adam", "lr": 1e-4, "lr_schedule": "plateau"}),
+        ("recipes/study.yaml", "recipe_no_ssm", {"model_kwargs": {"use_ssm": False}}),
         ("ablations/study.yaml", "student_hybrid_seed2", {"model": "edgenavmamba_student_hybrid"}),
         ("ablations/study.yaml", "student_d4", {"model_kwargs": {"d_state": 4, "scan_backend": "fused"}}),
         ("recipes/kd.yaml", "teacher_converging", {"model": "edgenavmamba_teacher", "optimizer": "adamw"}),

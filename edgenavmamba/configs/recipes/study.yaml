@@ -43,3 +43,10 @@ runs:
   - name: recipe_lr_2e-3
     configs: [edge_student.yaml]
     overrides: {model.init_args.lr: 2.0e-3}
+  # The design card's two ablations, on the edge student at this recipe and budget:
+  - name: recipe_no_ssm  # no SSM branch: every block conv-only (one conv branch over all channels)
+    configs: [edge_student.yaml]
+    overrides: {model.init_args.model_kwargs: {use_ssm: false}}
+  - name: recipe_unshared  # unshared directions: four S6 cores, one per scan direction (VMamba)
+    configs: [edge_student.yaml]
+    overrides: {model.init_args.model_kwargs: {shared_directions: false}}
