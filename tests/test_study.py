@@ -97,6 +97,7 @@ def test_a_row_names_the_val_score_its_checkpoint_was_chosen_on() -> None:
         ("ablations/study.yaml", "student_d4", {"model_kwargs": {"d_state": 4, "scan_backend": "fused"}}),
         ("recipes/kd.yaml", "teacher_converging", {"model": "edgenavmamba_teacher", "optimizer": "adamw"}),
         ("recipes/kd.yaml", "edge_student_kd_logits", {"model": "edgenavmamba_student_hybrid", "lambda_feat": 0.0}),
+        ("recipes/kd.yaml", "paper_student_kd", {"model": "edgenavmamba_student", "lambda_feat": 0.25}),
     ],
 )
 def test_shipped_study_rows_parse_into_the_config_they_name(study_file, name, expected, tmp_path, monkeypatch, capsys):
