@@ -127,3 +127,23 @@ def test_evaluate_defaults_to_the_shipped_student(small_set: Path, capsys) -> No
     assert main(["evaluate", "--data", str(small_set), "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["weights"] == str(DEFAULT_DETECTOR) and 0.0 <= result["map50_95"] <= result["map50"] <= 1.0
+
+
+def test_the_misses_benchmark_counts_what_evaluate_misses(small_set: Path, tmp_path: Path) -> None:
+    import importlib.util
+
+    from edgenavmamba.evaluate import evaluate
+
+    spec = importlib.util.spec_from_file_location("misses", Path(__file__).parents[1] / "benchmarks/detector_misses.py")
+    misses_module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(misses_module)
+    misses, total, _, size = misses_module.find_misses(DEFAULT_DETECTOR, str(small_set), "val")
+    summary = misses_module.summarise(misses, total)
+    by_side = evaluate(DEFAULT_DETECTOR, small_set)["recall_by_side"]
+    found = sum(round(b["recall"] * b["boxes"]) for b in by_side.values() if b["boxes"])
+    assert total == sum(b["boxes"] for b in by_side.values())
+    assert summary["deployed"]["missed"] == total - found  # the same hits as evaluate's recall
+    assert summary["any_confidence"]["missed"] <= summary["deployed"]["missed"]
+    assert sum(summary["deployed"]["by_cause"].values()) == summary["deployed"]["missed"]
+    if summary["any_confidence"]["missed"]:
+        assert misses_module.draw_grid(misses, size, tmp_path / "misses.png").read_bytes().startswith(b"\x89PNG")
