@@ -367,10 +367,10 @@ def recipes_table() -> str | None:
         body.append(
             [r["name"], "; ".join(x for x in (changes, dropped) if x) or "the recipe of `edge_student.yaml`",
              f"{r['map50']:.3f}", f"{r['map50_95']:.3f}", _recall(r, "0-16px"), _recall(r, "16-32px"),
-             f"{r['epochs']}", minutes]
+             f"{r['params']:,}", f"{r['latency_ms_p50']:.1f}", f"{r['epochs']}", minutes]
         )  # fmt: skip
     header = ["run", "what changes", f"{record['rows'][0].get('split', 'val')} mAP@0.5", "mAP@0.5:0.95"]
-    header += ["recall 0-16 px", "recall 16-32 px", "epochs", "train min"]
+    header += ["recall 0-16 px", "recall 16-32 px", "params", "ONNX ms (1 thread)", "epochs", "train min"]
     missing = record.get("not_trained") or []
     note = f"\nNot trained yet: {', '.join(f'`{m}`' for m in missing)}.\n" if missing else ""
     return _table(header, body) + note + _provenance(record)
