@@ -36,7 +36,7 @@ def test_the_runner_names_loggers_and_folders_after_the_run(tmp_path: Path, monk
     dirpaths = [
         c["init_args"]["dirpath"] for c in overlay["trainer"]["callbacks"] if "dirpath" in c.get("init_args", {})
     ]
-    assert sorted(dirpaths) == ["runs/fast/checkpoints", "runs/fast/export"]
+    assert sorted(dirpaths) == ["runs/fast/checkpoints", "runs/fast/checkpoints", "runs/fast/export"]  # best, last
 
 
 def test_without_callbacks_drops_one_callback_and_rejects_an_unknown_one(tmp_path: Path) -> None:
@@ -120,3 +120,32 @@ def test_shipped_study_rows_parse_into_the_config_they_name(study_file, name, ex
         assert callbacks["ExportCallback"]["dirpath"] == f"runs/{name}/export"
     if name.endswith("seed2"):
         assert config["seed_everything"] == 2 and config["data"]["init_args"]["seed"] == 2
+
+
+def test_last_ckpt_is_written_every_epoch_even_when_val_does_not_improve(tmp_path: Path) -> None:
+    """Lightning writes ``save_last`` only beside a new best; the configs' second ModelCheckpoint
+    keeps ``last.ckpt`` at the latest epoch, so a resumed run never repeats epochs."""
+    import lightning.pytorch as pl
+    from lightning.pytorch.demos.boring_classes import BoringModel
+
+    from edgenavmamba.strict_yaml import CONFIG_DIR
+
+    class Worsening(BoringModel):
+        def on_validation_epoch_end(self) -> None:
+            self.log("val/map50_95", 1.0 - self.current_epoch)  # best at epoch 0 only
+
+    for path in sorted(CONFIG_DIR.rglob("*.yaml")):
+        callbacks = (yaml.safe_load(path.read_text()).get("trainer") or {}).get("callbacks") or []
+        checkpoints = [c.get("init_args", {}) for c in callbacks if c["class_path"].endswith("ModelCheckpoint")]
+        if checkpoints:
+            assert [c.get("filename") for c in checkpoints] == ["best", "last"], path
+            assert "monitor" not in checkpoints[1] and not any(c.get("save_last") for c in checkpoints), path
+    config = yaml.safe_load((CONFIG_DIR / "edge_student.yaml").read_text())["trainer"]["callbacks"]
+    checkpoint_args = [c["init_args"] for c in config if c["class_path"].endswith("ModelCheckpoint")]
+    callbacks = [pl.callbacks.ModelCheckpoint(**{**a, "dirpath": tmp_path}) for a in checkpoint_args]
+    trainer = pl.Trainer(max_epochs=3, callbacks=callbacks, limit_train_batches=2, limit_val_batches=1,
+                         logger=False, enable_progress_bar=False, enable_model_summary=False)  # fmt: skip
+    trainer.fit(Worsening())
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["best.ckpt", "last.ckpt"]
+    assert torch.load(tmp_path / "best.ckpt", weights_only=False)["epoch"] == 0
+    assert torch.load(tmp_path / "last.ckpt", weights_only=False)["epoch"] == 2

@@ -7,8 +7,10 @@ trainer:
     - class_path: lightning.pytorch.loggers.TensorBoardLogger
       init_args: {save_dir: runs, name: student_no_kd}
   callbacks:
-    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
-      init_args: {dirpath: runs/student_no_kd/checkpoints, filename: best, monitor: val/map50_95, mode: max, save_last: true}
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint  # best.ckpt: the best epoch on val
+      init_args: {dirpath: runs/student_no_kd/checkpoints, filename: best, monitor: val/map50_95, mode: max}
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint  # last.ckpt: every epoch, to resume from
+      init_args: {dirpath: runs/student_no_kd/checkpoints, filename: last, enable_version_counter: false}
     - class_path: lightning.pytorch.callbacks.LearningRateMonitor
     - class_path: lightning.pytorch.callbacks.Timer  # fitting time, kept across resumes
       init_args: {interval: epoch}

@@ -13,8 +13,10 @@ trainer:
   callbacks:
     - class_path: edgenavmamba.training.callbacks.WarmupEMA
       init_args: {decay: 0.998, warmup_steps: 300}
-    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
-      init_args: {dirpath: runs/converging/checkpoints, filename: best, monitor: val/map50_95, mode: max, save_last: true}
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint  # best.ckpt: the best epoch on val
+      init_args: {dirpath: runs/converging/checkpoints, filename: best, monitor: val/map50_95, mode: max}
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint  # last.ckpt: every epoch, to resume from
+      init_args: {dirpath: runs/converging/checkpoints, filename: last, enable_version_counter: false}
     - class_path: lightning.pytorch.callbacks.LearningRateMonitor
     - class_path: lightning.pytorch.callbacks.Timer  # fitting time, kept across resumes
       init_args: {interval: epoch}
