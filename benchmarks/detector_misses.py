@@ -23,7 +23,7 @@ import torch
 from edgenavmamba.data.datamodule import YoloDetectionDataset
 from edgenavmamba.data.yolo import open_dataset
 from edgenavmamba.errors import EdgeNavError
-from edgenavmamba.evaluate import EVAL_CONF_THRESHOLD, SIDE_BINS, load_predictor, recall_hits
+from edgenavmamba.evaluate import EVAL_CONF_THRESHOLD, SIDE_BINS, load_predictor, recall_hits, side_bin_name
 from edgenavmamba.measure import atomic_output, git_commit, repo_relative, write_results
 from edgenavmamba.models.postprocess import CONF_THRESHOLD, NMS_IOU, decode_detections
 from edgenavmamba.weights import DEFAULT_DETECTOR
@@ -44,8 +44,7 @@ def cause_of(boxes: torch.Tensor, index: int) -> str:
 
 
 def side_bin(side: float) -> str:
-    low, high = next((lo, hi) for lo, hi in SIDE_BINS if lo <= side < hi)
-    return f"{low}-{high}px" if high < 10_000 else f">{low}px"
+    return side_bin_name(*next((low, high) for low, high in SIDE_BINS if low <= side < high))
 
 
 def find_misses(weights: Path, data: str, split: str) -> tuple[list[dict], int, list[str], int]:

@@ -95,6 +95,11 @@ def recall_hits(detections: dict[str, torch.Tensor], target: dict[str, torch.Ten
     return ((overlap >= iou) & same_class).any(1)
 
 
+def side_bin_name(low: int, high: int) -> str:
+    """A :data:`SIDE_BINS` bin's name: ``16-32px``, or ``>64px`` for the open-ended last one."""
+    return f"{low}-{high}px" if high < 10_000 else f">{low}px"
+
+
 def recall_by_side(hits: list[torch.Tensor], targets: list[dict], image_size: int) -> dict[str, dict]:
     """Recall and box count per :data:`SIDE_BINS` bin."""
     hit = torch.cat(hits) if hits else torch.zeros(0, dtype=torch.bool)
@@ -103,7 +108,7 @@ def recall_by_side(hits: list[torch.Tensor], targets: list[dict], image_size: in
     out = {}
     for low, high in SIDE_BINS:
         inside = (side >= low) & (side < high)
-        name = f"{low}-{high}px" if high < 10_000 else f">{low}px"
+        name = side_bin_name(low, high)
         count = int(inside.sum())
         out[name] = {"boxes": count, "recall": float(hit[inside].float().mean()) if count else None}
     return out
