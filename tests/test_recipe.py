@@ -14,7 +14,7 @@ import yaml
 import edgenavmamba.data.datamodule as datamodule
 import edgenavmamba.data.yolo as yolo
 from edgenavmamba.cli import main
-from edgenavmamba.data.datamodule import Augment, YoloDataModule
+from edgenavmamba.data.datamodule import Augment, Mosaic, YoloDataModule
 from edgenavmamba.data.generate import GenerateConfig, generate_dataset
 from edgenavmamba.data.yolo import DatasetError, open_dataset
 from edgenavmamba.models import create_detector
@@ -95,6 +95,37 @@ def test_photometric_jitter_never_changes_a_red_box_into_another_colour() -> Non
         out, _, _ = augment(image, np.zeros((0, 4), np.float32), np.zeros(0, np.int64))
         r, g, b = out[48, 48].astype(int)
         assert r > g + 60 and r > b + 60
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_a_mosaic_keeps_every_box_on_its_pixels(seed: int) -> None:
+    torch.manual_seed(seed)
+    box = (20, 20, 76, 76)  # wide enough that the crop, from the grid's middle half, cuts into all four
+    tiles = [(painted([box]), np.array([box], np.float32) / 96, np.array([k])) for k in range(4)]
+    image, boxes, labels = Mosaic()(tiles)
+    assert image.shape == (96, 96, 3) and labels.tolist() == [0, 1, 2, 3]
+    for box in boxes:
+        filled, _ = red_extent(image, box)
+        assert filled > 0.9, (filled, box)
+    # Every red pixel lies in a box: no object lost its label in the crop.
+    red = (image[..., 0] > 150) & (image[..., 1] < 90)
+    covered = np.zeros_like(red)
+    for x1, y1, x2, y2 in np.round(boxes * 96).astype(int):
+        covered[y1:y2, x1:x2] = True
+    assert not (red & ~covered).any()
+
+
+def test_mosaic_training_samples_repeat_with_the_seed(shapes: Path) -> None:
+    module = YoloDataModule(shapes, image_size=SIZE, mosaic=1.0, num_workers=0)
+    module.setup("fit")
+    draws = []
+    for _ in range(2):
+        torch.manual_seed(3)
+        draws.append([module.train_set[i] for i in range(4)])
+    for (a, ta), (b, tb) in zip(*draws, strict=True):
+        assert torch.equal(a, b) and torch.equal(ta["boxes"], tb["boxes"])
+    with pytest.raises(DatasetError, match="mosaic is a probability"):
+        YoloDataModule(shapes, mosaic=1.5)
 
 
 # --------------------------------------------------------------------------------------------

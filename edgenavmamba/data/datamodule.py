@@ -3,8 +3,9 @@
 Images are resized to ``image_size`` (default 224) and normalised with ImageNet's mean and std
 (:data:`IMAGENET_MEAN`, :data:`IMAGENET_STD`); exports carry the same values in their model card.
 Training augmentations never change an object's class: horizontal flips, scale (0.5-1.5) and
-translate, brightness, contrast and saturation, but no hue shift (red must stay red). A box cut by the image edge
-after a translate keeps its visible part, as the labels do.
+translate, brightness, contrast and saturation, but no hue shift (red must stay red), and optionally
+a mosaic of four images. A box cut by the image edge after a translate or a mosaic crop keeps its
+visible part, as the labels do.
 
 Before training, every file is checked (:func:`edgenavmamba.data.yolo.check_dataset`). Problems stop
 the run with a message naming the first ones, unless ``skip_invalid=True``: then bad files are
@@ -102,6 +103,42 @@ class Augment:
         return pixels.permute(1, 2, 0).numpy(), boxes_out.astype(np.float32), target["labels"].numpy()
 
 
+class Mosaic:
+    """Four images in a 2x2 grid, cropped back to one image's size at a random offset (YOLOv4's
+    mosaic, as Ultralytics trains with).
+
+    The crop's corner is drawn from the grid's middle half, so every tile shows at least a quarter
+    of its width and height. Boxes are cut to the crop (the visible part stays, as the labels do)
+    and dropped when a side falls under ``min_side_px``. Objects keep their scale: the mosaic puts
+    more boxes, and more boxes cut by a frame edge, in one training image.
+    """
+
+    def __init__(self, min_side_px: float = 2.0) -> None:
+        self.min_side_px = min_side_px
+
+    def __call__(self, tiles: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> tuple:
+        """Four ``(image, normalised xyxy boxes, labels)`` of one size -> one of the same size."""
+        if len(tiles) != 4:
+            raise ValueError(f"a mosaic takes 4 images, got {len(tiles)}")
+        height, width = tiles[0][0].shape[:2]
+        canvas = np.full((2 * height, 2 * width, 3), 114, np.uint8)
+        boxes, labels = [], []
+        for tile, (image, tile_boxes, tile_labels) in enumerate(tiles):
+            row, col = divmod(tile, 2)
+            canvas[row * height : (row + 1) * height, col * width : (col + 1) * width] = image
+            boxes.append(tile_boxes * [width, height, width, height] + [col * width, row * height] * 2)
+            labels.append(tile_labels)
+        left = int(torch.randint(width // 4, 3 * width // 4 + 1, ()).item())
+        top = int(torch.randint(height // 4, 3 * height // 4 + 1, ()).item())
+        crop = canvas[top : top + height, left : left + width]
+        boxes_px = (np.concatenate(boxes) - [left, top] * 2).clip(0, [width, height] * 2)
+        keep = ((boxes_px[:, 2] - boxes_px[:, 0]) >= self.min_side_px) & (
+            (boxes_px[:, 3] - boxes_px[:, 1]) >= self.min_side_px
+        )
+        boxes_out = (boxes_px[keep] / [width, height, width, height]).astype(np.float32).reshape(-1, 4)
+        return np.ascontiguousarray(crop), boxes_out, np.concatenate(labels)[keep]
+
+
 class YoloDetectionDataset(Dataset):
     """Images as normalised ``(3, S, S)`` tensors; targets ``{"boxes": (n, 4) xyxy in [0, 1], "labels": (n,)}``."""
 
@@ -113,14 +150,30 @@ class YoloDetectionDataset(Dataset):
         augment: Augment | None = None,
         mean: tuple[float, float, float] = IMAGENET_MEAN,
         std: tuple[float, float, float] = IMAGENET_STD,
+        mosaic: float = 0.0,
     ) -> None:
         self.samples, self.num_classes, self.image_size = samples, num_classes, image_size
         self.augment, self.mean, self.std = augment, mean, std
+        self.mosaic_probability, self.mosaic = mosaic, Mosaic()
 
     def __len__(self) -> int:
         return len(self.samples)
 
     def __getitem__(self, index: int) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        if self.mosaic_probability > 0 and torch.rand(()).item() < self.mosaic_probability:
+            others = torch.randint(len(self.samples), (3,)).tolist()
+            image, boxes, labels = self.mosaic([self.load(i) for i in (index, *others)])
+        else:
+            image, boxes, labels = self.load(index)
+        if self.augment is not None:
+            image, boxes, labels = self.augment(image, boxes, labels)
+        return to_model_input(image, self.mean, self.std), {
+            "boxes": torch.from_numpy(boxes).reshape(-1, 4),
+            "labels": torch.from_numpy(labels),
+        }
+
+    def load(self, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Sample ``index`` unaugmented: the RGB image at ``image_size``, normalised xyxy boxes, labels."""
         import cv2
 
         sample = self.samples[index]
@@ -134,12 +187,7 @@ class YoloDetectionDataset(Dataset):
                 raise DatasetError(f"{problems[0]} (run: edgenav dataset check)")
         boxes, labels = yolo_to_xyxy(rows)
         image = cv2.resize(image, (self.image_size, self.image_size), interpolation=cv2.INTER_AREA)
-        if self.augment is not None:
-            image, boxes, labels = self.augment(image, boxes, labels)
-        return to_model_input(image, self.mean, self.std), {
-            "boxes": torch.from_numpy(boxes).reshape(-1, 4),
-            "labels": torch.from_numpy(labels),
-        }
+        return image, boxes, labels
 
 
 def collate_detections(batch: list) -> tuple[torch.Tensor, list[dict[str, torch.Tensor]]]:
@@ -160,6 +208,8 @@ class YoloDataModule(pl.LightningDataModule):
         batch_size: images per batch.
         num_workers: loader processes.
         augment: class-preserving training augmentations.
+        mosaic: the share of training images that are a mosaic of four (0 for none), with
+            ``augment`` only.
         skip_invalid: leave out files with problems (and report how many) instead of stopping.
         seed: seeds the augmentations.
     """
@@ -171,11 +221,15 @@ class YoloDataModule(pl.LightningDataModule):
         batch_size: int = 32,
         num_workers: int = 2,
         augment: bool = True,
+        mosaic: float = 0.0,
         skip_invalid: bool = False,
         seed: int = 0,
     ) -> None:
         super().__init__()
+        if not 0.0 <= mosaic <= 1.0:
+            raise DatasetError(f"data.init_args.mosaic is a probability in [0, 1], got {mosaic}")
         self.save_hyperparameters()
+        self.mosaic = mosaic
         self.data, self.image_size, self.batch_size = Path(data), image_size, batch_size
         self.num_workers, self.augment, self.skip_invalid, self.seed = num_workers, augment, skip_invalid, seed
         self.names: list[str] = []
@@ -222,7 +276,8 @@ class YoloDataModule(pl.LightningDataModule):
         common = dict(num_classes=len(self.names), image_size=self.image_size)
         if "train" in splits:
             augment = Augment() if self.augment else None
-            self.train_set = YoloDetectionDataset(splits["train"], augment=augment, **common)
+            mosaic = self.mosaic if self.augment else 0.0
+            self.train_set = YoloDetectionDataset(splits["train"], augment=augment, mosaic=mosaic, **common)
         if "val" in splits:
             self.val_set = YoloDetectionDataset(splits["val"], **common)
         if "test" in splits:

@@ -37,6 +37,9 @@ runs:
   - name: recipe_task_aligned  # TOOD / YOLOv8 assignment with CIoU, in place of centre sampling with GIoU
     configs: [edge_student.yaml]
     overrides: {model.init_args.assigner: task_aligned, model.init_args.box_loss: ciou}
+  - name: recipe_mosaic  # an ingredient added: half the training images a mosaic of four
+    configs: [edge_student.yaml]
+    overrides: {data.init_args.mosaic: 0.5}
   - name: recipe_lr_5e-4
     configs: [edge_student.yaml]
     overrides: {model.init_args.lr: 5.0e-4}
