@@ -256,6 +256,11 @@ def training_time(folder: Path) -> float | None:
     return total or None
 
 
+def training_record(folder: Path) -> dict:
+    """The run's epochs and fitting seconds, from its ``last.ckpt``: read afresh on every call."""
+    return {"epochs": epochs_done(folder / "checkpoints" / "last.ckpt"), "train_seconds": training_time(folder)}
+
+
 def measure_run(study: StudyConfig, run: StudyRun) -> dict:
     """Every figure of one finished run (cached in ``runs/NAME/study_result.json``)."""
     from edgenavmamba.evaluate import evaluate
@@ -279,7 +284,8 @@ def measure_run(study: StudyConfig, run: StudyRun) -> dict:
     except (OSError, ValueError):  # none yet, or unreadable: measure again
         cached = {}
     if cached.get("key") == key:
-        row = cached["row"]
+        # The best checkpoint is the same, but training may have gone on without beating it.
+        row = {**cached["row"], **training_record(folder)}
         if (
             study.navigate and cached.get("navigation_key") != nav_key
         ):  # a new policy: only navigation is measured again
@@ -314,10 +320,9 @@ def measure_run(study: StudyConfig, run: StudyRun) -> dict:
         "split": study.split,
         "per_class": accuracy["per_class"],
         "recall_by_side": accuracy["recall_by_side"],
-        "epochs": epochs_done(folder / "checkpoints" / "last.ckpt"),
         "best_epoch": int(checkpoint["epoch"]) + 1,
         "selected_on": selection_score(checkpoint),
-        "train_seconds": training_time(folder),
+        **training_record(folder),
         "navigation": navigation_success(study.navigation, onnx_path, image_size) if study.navigate else None,
     }
     write_json_atomic(cache, {"key": key, "navigation_key": nav_key, "row": row})

@@ -67,6 +67,24 @@ def test_a_tiny_study_trains_measures_and_resumes(tmp_path: Path, monkeypatch) -
 
     assert measured(json.loads(out.read_text())["rows"]) == measured(record["rows"])
 
+    # An epoch that does not beat the best checkpoint still counts: the cached row takes the
+    # epochs and seconds of last.ckpt afresh.
+    import torch
+
+    last = tmp_path / "runs/student/checkpoints/last.ckpt"
+    state = torch.load(last, weights_only=True)
+    state["epoch"] += 1
+    timer = next(k for k in state["callbacks"] if k.startswith("Timer"))
+    state["callbacks"][timer]["time_elapsed"]["train"] += 100.0
+    torch.save(state, last)
+    assert main(["ablate", "--config", str(study), "--no-train", "--out", str(out), "--plot", ""]) == 0
+    student = json.loads(out.read_text())["rows"][1]
+    assert student["epochs"] == 2 and student["best_epoch"] == 1
+    assert student["train_seconds"] == pytest.approx(record["rows"][1]["train_seconds"] + 100.0)
+    state["epoch"] -= 1
+    state["callbacks"][timer]["time_elapsed"]["train"] -= 100.0
+    torch.save(state, last)
+
     # A newly trained policy (runs/nav/ here comes before the shipped one): only navigation is
     # measured again; the exported detectors are not touched.
     import shutil

@@ -149,3 +149,14 @@ def test_last_ckpt_is_written_every_epoch_even_when_val_does_not_improve(tmp_pat
     assert sorted(p.name for p in tmp_path.iterdir()) == ["best.ckpt", "last.ckpt"]
     assert torch.load(tmp_path / "best.ckpt", weights_only=False)["epoch"] == 0
     assert torch.load(tmp_path / "last.ckpt", weights_only=False)["epoch"] == 2
+
+
+def test_a_runs_epochs_and_seconds_are_read_from_its_last_checkpoint(tmp_path: Path) -> None:
+    from edgenavmamba.ablate import training_record
+
+    assert training_record(tmp_path) == {"epochs": 0, "train_seconds": None}
+    (tmp_path / "checkpoints").mkdir()
+    timer = {"time_elapsed": {"train": 30.0, "validate": 6.0, "test": 0.0}}
+    for epoch in (4, 5):  # an epoch that did not beat best.ckpt still counts
+        torch.save({"epoch": epoch, "callbacks": {"Timer": timer}}, tmp_path / "checkpoints/last.ckpt")
+        assert training_record(tmp_path) == {"epochs": epoch + 1, "train_seconds": 36.0}
