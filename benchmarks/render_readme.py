@@ -152,11 +152,12 @@ def fused_scan_table() -> str | None:
             f"{r['chunked_seconds_per_step']:.2f}",
             f"{r['fused_seconds_per_step']:.2f}",
             f"{r['speedup']:.1f}x",
-            f"{r['fused_minutes_per_epoch']:.0f}",
+            f"{r['fused_seconds_per_step'] * TRAIN_STEPS_PER_EPOCH / 60:.0f}",
         ]
         for r in record["rows"]
     ]
-    header = ["d_state", "chunked s/step", "fused s/step", "speed-up", "fused min/epoch (155 steps)"]
+    epoch = f"fused min/epoch ({TRAIN_STEPS_PER_EPOCH} steps)"
+    header = ["d_state", "chunked s/step", "fused s/step", "speed-up", epoch]
     return _table(header, rows) + _provenance(record)
 
 
@@ -308,6 +309,7 @@ def _recall(row: dict, side: str) -> str:
     return "" if found.get("recall") is None else f"{found['recall']:.2f}"
 
 
+TRAIN_STEPS_PER_EPOCH = 138  # the default generated set: 4,400 train images at batch 32
 SIDES = ("0-16px", "16-32px", "32-64px", ">64px")
 
 

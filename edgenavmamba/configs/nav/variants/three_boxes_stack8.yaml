@@ -11,7 +11,7 @@ env:
 oracle:
   noise_std: 0.005
   dropout: 0.02                        # boxes of 32 px and more (the student's recall there: 0.98)
-  miss_by_side: [[16, 0.44], [32, 0.06]]  # the edge student's test recall: 0.56 under 16 px, 0.94 at 16-32
+  miss_by_side: [[16, 0.44], [32, 0.06]]  # seed 0 edge student's test recall: 0.56 under 16 px, 0.94 at 16-32
 policy:
   net_arch: [256, 256]
 memory:
