@@ -14,7 +14,7 @@ split: test
 navigate: false
 latency_repeats: 50
 runs:
-  - name: teacher_converging  # about 4 hours on a 2-core CPU
+  - name: teacher_converging  # about 5 hours on a 2-core CPU (2 epochs took 48 min on a Xeon)
     configs: [teacher.yaml, recipes/converging.yaml]
     max_epochs: 12
   - name: edge_student_kd
