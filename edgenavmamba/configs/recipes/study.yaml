@@ -53,3 +53,7 @@ runs:
   - name: recipe_unshared  # unshared directions: four S6 cores, one per scan direction (VMamba)
     configs: [edge_student.yaml]
     overrides: {model.init_args.model_kwargs: {shared_directions: false}}
+  # The spread a row's difference must beat at this budget: recipe_new at two more seeds.
+  - name: recipe_new
+    configs: [edge_student.yaml]
+    seeds: [1, 2]  # recipe_new_seed1, recipe_new_seed2
