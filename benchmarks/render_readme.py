@@ -356,6 +356,23 @@ def edge_student_seeds_table() -> str | None:
     return _table(header, body) + _provenance(record)
 
 
+def _seed_spreads(rows: list[dict], columns: int, first_metric: int) -> list[list[str]]:
+    """A ``mean ± std`` line for each run measured at several seeds (``NAME``, ``NAME_seedK``)."""
+    groups: dict[str, list[dict]] = {}
+    for r in rows:
+        groups.setdefault(re.sub(r"_seed\d+$", "", r["name"]), []).append(r)
+    lines = []
+    for name, runs in groups.items():
+        if len(runs) < 2:
+            continue
+        line = [f"{name}, mean ± std of {len(runs)} seeds"] + [""] * (columns - 1)
+        for offset, key in enumerate(("map50", "map50_95")):
+            values = [r[key] for r in runs]
+            line[first_metric + offset] = f"**{statistics.mean(values):.3f} ± {statistics.stdev(values):.3f}**"
+        lines.append(line)
+    return lines
+
+
 def recipes_table() -> str | None:
     """The recipe study: one row per recipe, the same budget, scored on the test split."""
     record = _load("recipes")
@@ -371,6 +388,7 @@ def recipes_table() -> str | None:
              f"{r['map50']:.3f}", f"{r['map50_95']:.3f}", _recall(r, "0-16px"), _recall(r, "16-32px"),
              f"{r['params']:,}", f"{r['latency_ms_p50']:.1f}", f"{r['epochs']}", minutes]
         )  # fmt: skip
+    body += _seed_spreads(record["rows"], columns=10, first_metric=2)
     header = ["run", "what changes", f"{record['rows'][0].get('split', 'val')} mAP@0.5", "mAP@0.5:0.95"]
     header += ["recall 0-16 px", "recall 16-32 px", "params", "ONNX ms (1 thread)", "epochs", "train min"]
     missing = record.get("not_trained") or []
