@@ -24,7 +24,6 @@ from edgenavmamba.training import DetectorModule
 
 RESULTS = Path(__file__).parent / "results"
 BACKENDS = ("chunked", "fused")
-STEPS_PER_EPOCH = 138  # the default generated set: 4,400 train images at batch 32
 
 
 def step_seconds(d_state: int, backend: str, images, targets, repeats: int) -> float:
@@ -63,7 +62,6 @@ def main() -> None:
                 "chunked_seconds_per_step": seconds["chunked"],
                 "fused_seconds_per_step": seconds["fused"],
                 "speedup": seconds["chunked"] / seconds["fused"],
-                "fused_minutes_per_epoch": seconds["fused"] * STEPS_PER_EPOCH / 60,
             }
         )
         tqdm.write(f"d_state {d_state}: chunked {seconds['chunked']:.2f} s, fused {seconds['fused']:.2f} s per step")
