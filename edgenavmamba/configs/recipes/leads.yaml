@@ -1,0 +1,18 @@
+# The recipe study's leads (configs/recipes/study.yaml, 6 epochs) at the shipped budget: the edge
+# student (configs/edge_student.yaml) for 24 epochs, as its three seeds in edge_student_seeds.yaml
+# were, with one change each. Selected on val, scored on the held-out test split.
+#   edgenav ablate --config recipes/leads.yaml --out benchmarks/results/recipe_leads.json --plot ''
+#   edgenav ablate --config recipes/leads.yaml --only lead_lr_2e-3 --out ...
+# Each run resumes from runs/NAME/checkpoints/last.ckpt; a run with max_epochs done is skipped.
+data: data/shapes
+max_epochs: 24
+split: test
+navigate: false
+latency_repeats: 50
+runs:
+  - name: lead_lr_2e-3  # the best 6-epoch row: AdamW at 2e-3 in place of 1e-3
+    configs: [edge_student.yaml]
+    overrides: {model.init_args.lr: 2.0e-3}
+  - name: lead_no_ssm  # the design card's ablation: no SSM branch, every block conv-only
+    configs: [edge_student.yaml]
+    overrides: {model.init_args.model_kwargs: {use_ssm: false}}
