@@ -373,9 +373,13 @@ def _seed_spreads(rows: list[dict], columns: int, first_metric: int) -> list[lis
     return lines
 
 
-def recipes_table() -> str | None:
-    """The recipe study: one row per recipe, the same budget, scored on the test split."""
-    record = _load("recipes")
+def _recipes_table(name: str) -> Callable[[], str | None]:
+    """A recipe study (``recipes``, ``recipe_leads``): one row per recipe, the same budget, scored
+    on the test split."""
+    return lambda: _recipes_rows(_load(name))
+
+
+def _recipes_rows(record: dict | None) -> str | None:
     if record is None:
         return None
     body = []
@@ -594,7 +598,8 @@ TABLES: dict[str, Callable[[], str | None]] = {
     "shipped_hybrid": _shipped_table("shipped_hybrid_weights", "hybrid_student", "edgenavmamba_student_hybrid"),
     "detection": detection_table,
     "detector_accuracy": detector_accuracy_table,
-    "recipes": recipes_table,
+    "recipes": _recipes_table("recipes"),
+    "recipe_leads": _recipes_table("recipe_leads"),
     "edge_student_seeds": edge_student_seeds_table,
     "ablations": ablations_table,
     "navigation": navigation_table,
