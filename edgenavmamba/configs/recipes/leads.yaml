@@ -1,6 +1,7 @@
 # The recipe study's leads (configs/recipes/study.yaml, 6 epochs) at the shipped budget: the edge
 # student (configs/edge_student.yaml) for 24 epochs, as its three seeds in edge_student_seeds.yaml
-# were, with one change each. Selected on val, scored on the held-out test split.
+# were, with one change each; lr 2e-3 at three seeds. Selected on val, scored on the held-out test
+# split.
 #   edgenav ablate --config recipes/leads.yaml --out benchmarks/results/recipe_leads.json --plot ''
 #   edgenav ablate --config recipes/leads.yaml --only lead_lr_2e-3 --out ...
 # Each run resumes from runs/NAME/checkpoints/last.ckpt; a run with max_epochs done is skipped.
@@ -13,6 +14,10 @@ runs:
   - name: lead_lr_2e-3  # the best 6-epoch row: AdamW at 2e-3 in place of 1e-3
     configs: [edge_student.yaml]
     overrides: {model.init_args.lr: 2.0e-3}
+  - name: lead_lr_2e-3  # its spread, and the seed to ship (the best on val)
+    configs: [edge_student.yaml]
+    overrides: {model.init_args.lr: 2.0e-3}
+    seeds: [1, 2]  # lead_lr_2e-3_seed1, lead_lr_2e-3_seed2
   - name: lead_no_ssm  # the design card's ablation: no SSM branch, every block conv-only
     configs: [edge_student.yaml]
     overrides: {model.init_args.model_kwargs: {use_ssm: false}}
