@@ -2,8 +2,8 @@
 # with the converging recipe: AdamW 1e-3, weight decay 0.05, 1 warm-up epoch then a per-step cosine
 # to 5%, an EMA of the weights with a ramped decay (validated, checkpointed and exported),
 # box-aware augmentation.
-# 24 epochs take 55-115 minutes on a 2-core CPU (2.2-4.8 min an epoch; the slower on an AMD EPYC
-# without AVX-512).
+# 24 epochs take about 55 minutes alone on a 2-core Xeon and 70 on a 2-core AMD EPYC (timed in
+# docs/ablations.md).
 #   edgenav fit --config configs/edge_student.yaml
 #   edgenav test --config configs/edge_student.yaml --ckpt_path runs/edge_student/checkpoints/best.ckpt
 seed_everything: 0

@@ -1,7 +1,7 @@
 # The recipe study: the edge student (configs/edge_student.yaml) trained with the paper's recipe,
 # the converging recipe, and the converging recipe with one ingredient removed or changed at a
-# time. Every row gets the same short budget (6 epochs: about 13 min on a 2-core Xeon, 29 on a
-# 2-core AMD EPYC) and is scored on the held-out test split, with recall by box side.
+# time. Every row gets the same short budget (6 epochs: 13-21 min on a 2-core AMD EPYC) and is
+# scored on the held-out test split, with recall by box side.
 #   edgenav ablate --config recipes/study.yaml --out benchmarks/results/recipes.json --plot docs/recipes.png
 #   edgenav ablate --config recipes/study.yaml --only recipe_new recipe_paper ...
 # Each run resumes from runs/NAME/checkpoints/last.ckpt; a run with max_epochs done is skipped.
