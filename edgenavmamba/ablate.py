@@ -210,9 +210,39 @@ def fit_arguments(study: StudyConfig, run: StudyRun) -> list[str]:
     return args
 
 
+def row_record(run: StudyRun) -> dict[str, Any]:
+    """What a run trains with, beyond its epochs: kept in ``runs/NAME/row.yaml``."""
+    return {"configs": run.configs, "overrides": run.overrides, "without_callbacks": run.without_callbacks,
+            "args": run.args}  # fmt: skip
+
+
+def check_run_folder(study: StudyConfig, run: StudyRun) -> None:
+    """Refuse to resume (or to score as done) a folder another command or other settings trained.
+
+    ``runs/edge_student`` is also where a plain ``edgenav fit --config edge_student.yaml`` writes,
+    and a study row's settings may change after it ran; either would give a row a wrong result.
+    """
+    import yaml
+
+    folder = run_dir(study, run)
+    record_file = folder / "row.yaml"
+    if (folder / "checkpoints" / "last.ckpt").is_file():
+        if record_file.is_file():
+            if yaml.safe_load(record_file.read_text()) != row_record(run):
+                raise EdgeNavError(f"{folder}: trained with other settings than row {run.name} (see {record_file}); "
+                                   "move the folder away to train the row afresh")  # fmt: skip
+        elif not (folder / "run.yaml").is_file():  # run.yaml: the runner's overlay, in older folders too
+            raise EdgeNavError(f"{folder}/checkpoints/last.ckpt was not trained by study row {run.name} "
+                               "(e.g. a plain edgenav fit); move the folder away to train the row")  # fmt: skip
+    folder.mkdir(parents=True, exist_ok=True)
+    header = "# Written by edgenav ablate: what this run trains with.\n"
+    record_file.write_text(header + yaml.safe_dump(row_record(run)))
+
+
 def train_run(study: StudyConfig, run: StudyRun) -> bool:
     """Train (or resume) one run in a child process; False when it was already finished."""
     folder = run_dir(study, run)
+    check_run_folder(study, run)
     if epochs_done(folder / "checkpoints" / "last.ckpt") >= max_epochs(study, run):
         return False
     folder.mkdir(parents=True, exist_ok=True)

@@ -6,7 +6,7 @@ import pytest
 import torch
 import yaml
 
-from edgenavmamba.ablate import fit_arguments, load_study, run_overlay, selection_score
+from edgenavmamba.ablate import check_run_folder, fit_arguments, load_study, run_overlay, selection_score
 from edgenavmamba.errors import EdgeNavError
 
 
@@ -37,6 +37,24 @@ def test_the_runner_names_loggers_and_folders_after_the_run(tmp_path: Path, monk
         c["init_args"]["dirpath"] for c in overlay["trainer"]["callbacks"] if "dirpath" in c.get("init_args", {})
     ]
     assert sorted(dirpaths) == ["runs/fast/checkpoints", "runs/fast/checkpoints", "runs/fast/export"]  # best, last
+
+
+def test_a_row_never_resumes_a_folder_that_another_command_or_other_settings_trained(tmp_path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    row = {"name": "edge_student", "configs": ["edge_student.yaml"], "overrides": {"model.init_args.lr": 1e-3}}
+    study, _ = load_study(write_study(tmp_path / "s.yaml", [row]))
+    (tmp_path / "runs/edge_student/checkpoints").mkdir(parents=True)
+    (tmp_path / "runs/edge_student/checkpoints/last.ckpt").touch()  # a plain `edgenav fit` left it
+    with pytest.raises(EdgeNavError, match="not trained by study row edge_student"):
+        check_run_folder(study, study.runs[0])
+    (tmp_path / "runs/edge_student/checkpoints/last.ckpt").unlink()
+    check_run_folder(study, study.runs[0])  # a fresh start records the row's settings
+    fit_arguments(study, study.runs[0])
+    (tmp_path / "runs/edge_student/checkpoints/last.ckpt").touch()
+    check_run_folder(study, study.runs[0])  # the same settings resume
+    study.runs[0].overrides["model.init_args.lr"] = 2e-3
+    with pytest.raises(EdgeNavError, match="trained with other settings than row edge_student"):
+        check_run_folder(study, study.runs[0])
 
 
 def test_without_callbacks_drops_one_callback_and_rejects_an_unknown_one(tmp_path: Path) -> None:

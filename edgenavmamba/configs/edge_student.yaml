@@ -1,5 +1,6 @@
 # The edge student (edgenavmamba_student_hybrid, what `edgenav run` deploys), trained from labels
-# with the converging recipe: AdamW 1e-3, weight decay 0.05, 1 warm-up epoch then a per-step cosine
+# with the converging recipe at lr 2e-3 (the best of recipes/study.yaml's lr sweep, and 3 seeds at
+# 24 epochs in recipes/leads.yaml): AdamW, weight decay 0.05, 1 warm-up epoch then a per-step cosine
 # to 5%, an EMA of the weights with a ramped decay (validated, checkpointed and exported),
 # box-aware augmentation.
 # 24 epochs take about 55 minutes alone on a 2-core Xeon and 70 on a 2-core AMD EPYC (timed in
@@ -35,7 +36,7 @@ model:
     model: edgenavmamba_student_hybrid
     class_names: [red, blue, black]
     optimizer: adamw
-    lr: 1.0e-3
+    lr: 2.0e-3
     weight_decay: 0.05
     lr_schedule: cosine
     warmup_epochs: 1.0

@@ -1,5 +1,6 @@
-# The shipped edge student's recipe (configs/edge_student.yaml, 24 epochs) at three seeds: the
-# spread of its test mAP, and the seed shipped (the best on val). Seed 0 is runs/edge_student, the
+# The edge student's first converging recipe (configs/edge_student.yaml at lr 1e-3, 24 epochs) at
+# three seeds: the spread of its test mAP. The shipped recipe, lr 2e-3, is recipes/leads.yaml's
+# lead_lr_2e-3 at three seeds. Seed 0 is runs/edge_student, the
 # run `edgenav fit --config configs/edge_student.yaml` makes; seeds 1 and 2 are
 # runs/edge_student_seed1 and runs/edge_student_seed2. Each takes about 55 minutes on a 2-core CPU.
 #   edgenav ablate --config recipes/edge_student_seeds.yaml --out benchmarks/results/edge_student_seeds.json
@@ -13,4 +14,5 @@ latency_repeats: 50
 runs:
   - name: edge_student
     configs: [edge_student.yaml]
+    overrides: {model.init_args.lr: 1.0e-3}  # edge_student.yaml's rate when these seeds ran
     seeds: [0, 1, 2]
