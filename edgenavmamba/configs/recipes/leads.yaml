@@ -1,7 +1,8 @@
 # The recipe study's leads (configs/recipes/study.yaml, 6 epochs) at the shipped budget: the edge
-# student (configs/edge_student.yaml) for 24 epochs, as its three seeds in edge_student_seeds.yaml
-# were, with one change each; lr 2e-3 at three seeds. Selected on val, scored on the held-out test
-# split.
+# student (configs/edge_student.yaml) for 24 epochs, as its three seeds at lr 1e-3 in
+# edge_student_seeds.yaml were. lr 2e-3 at three seeds, now edge_student.yaml's rate (the edge
+# student ships the best of them on val), and the no-SSM edge student at that rate. Selected on val,
+# scored on the held-out test split. The rows pin lr 2e-3, so their records hold if the default moves.
 #   edgenav ablate --config recipes/leads.yaml --out benchmarks/results/recipe_leads.json --plot ''
 #   edgenav ablate --config recipes/leads.yaml --only lead_lr_2e-3 --out ...
 # Each run resumes from runs/NAME/checkpoints/last.ckpt; a run with max_epochs done is skipped.
@@ -20,4 +21,4 @@ runs:
     seeds: [1, 2]  # lead_lr_2e-3_seed1, lead_lr_2e-3_seed2
   - name: lead_no_ssm  # the design card's ablation: no SSM branch, every block conv-only
     configs: [edge_student.yaml]
-    overrides: {model.init_args.model_kwargs: {use_ssm: false}}
+    overrides: {model.init_args.lr: 2.0e-3, model.init_args.model_kwargs: {use_ssm: false}}
