@@ -95,7 +95,7 @@ def test_the_leads_study_runs_the_shipped_budget_with_one_change_a_row() -> None
     assert study.max_epochs == 24 and study.split == "test" and not study.navigate
     assert all(r.configs == ["edge_student.yaml"] for r in runs)
     assert [r.overrides.get("seed_everything", 0) for r in runs[:3]] == [0, 1, 2]
-    assert all(r.overrides["model.init_args.lr"] == 2.0e-3 for r in runs[:3])
+    assert all(r.overrides["model.init_args.lr"] == 2.0e-3 for r in runs)
 
 
 def test_the_kd_study_trains_its_teacher_before_the_students_that_read_it() -> None:
