@@ -329,7 +329,7 @@ def detector_accuracy_table() -> str | None:
 
 
 def edge_student_seeds_table() -> str | None:
-    """The edge student's recipe at several seeds: val (which one ships) and test, with the test
+    """The edge student's recipe at several seeds: val (the best is the one to ship) and test, with the test
     mean and sample standard deviation over the seeds."""
     record = _load("edge_student_seeds")
     if record is None:
@@ -337,11 +337,11 @@ def edge_student_seeds_table() -> str | None:
     by_label: dict[str, dict[str, dict]] = {}
     for row in record["rows"]:
         by_label.setdefault(row["label"], {})[row["split"]] = row
-    shipped = max(by_label, key=lambda label: by_label[label].get("val", {}).get("map50_95", -1.0))
+    best = max(by_label, key=lambda label: by_label[label].get("val", {}).get("map50_95", -1.0))
     body = []
     for label, splits in by_label.items():
         val, test = splits.get("val", {}), splits.get("test", {})
-        name = label.removesuffix(" (shipped)") + (" (shipped: the best on val)" if label == shipped else "")
+        name = label.removesuffix(" (shipped)") + (" (the best on val)" if label == best else "")
         body.append([name, *(f"{r[k]:.3f}" if k in r else "" for r in (val, test) for k in ("map50", "map50_95")),
                      _recall(test, "0-16px"), _recall(test, "16-32px")])  # fmt: skip
     tests = [splits["test"] for splits in by_label.values() if "test" in splits]
