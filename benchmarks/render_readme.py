@@ -16,6 +16,7 @@ import statistics
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"
@@ -373,22 +374,24 @@ def _seed_spreads(rows: list[dict], columns: int, first_metric: int) -> list[lis
     return lines
 
 
-def _recipes_table(name: str) -> Callable[[], str | None]:
+def _recipes_table(name: str, base: dict[str, Any], base_name: str) -> Callable[[], str | None]:
     """A recipe study (``recipes``, ``recipe_leads``): one row per recipe, the same budget, scored
-    on the test split."""
-    return lambda: _recipes_rows(_load(name))
+    on the test split. ``base`` holds the overrides every row starts from (the lr a study pins), so
+    a row that only pins them changes nothing; ``base_name`` names that recipe."""
+    return lambda: _recipes_rows(_load(name), base, base_name)
 
 
-def _recipes_rows(record: dict | None) -> str | None:
+def _recipes_rows(record: dict | None, base: dict[str, Any], base_name: str) -> str | None:
     if record is None:
         return None
     body = []
     for r in record["rows"]:
         minutes = "" if r["train_seconds"] is None else f"{r['train_seconds'] / 60:.0f}"
-        changes = ", ".join(f"{k.rsplit('.', 1)[-1]}={v}" for k, v in (r.get("overrides") or {}).items())
+        overrides = {k: v for k, v in (r.get("overrides") or {}).items() if base.get(k, object()) != v}
+        changes = ", ".join(f"{k.rsplit('.', 1)[-1]}={v}" for k, v in overrides.items())
         dropped = ", ".join(f"no {c}" for c in r.get("without_callbacks") or [])
         body.append(
-            [r["name"], "; ".join(x for x in (changes, dropped) if x) or "the recipe of `edge_student.yaml`",
+            [r["name"], "; ".join(x for x in (changes, dropped) if x) or base_name,
              f"{r['map50']:.3f}", f"{r['map50_95']:.3f}", _recall(r, "0-16px"), _recall(r, "16-32px"),
              f"{r['params']:,}", f"{r['latency_ms_p50']:.1f}", f"{r['epochs']}", minutes]
         )  # fmt: skip
@@ -598,8 +601,8 @@ TABLES: dict[str, Callable[[], str | None]] = {
     "shipped_hybrid": _shipped_table("shipped_hybrid_weights", "hybrid_student", "edgenavmamba_student_hybrid"),
     "detection": detection_table,
     "detector_accuracy": detector_accuracy_table,
-    "recipes": _recipes_table("recipes"),
-    "recipe_leads": _recipes_table("recipe_leads"),
+    "recipes": _recipes_table("recipes", {"model.init_args.lr": 1e-3}, "`edge_student.yaml` at lr 1e-3"),
+    "recipe_leads": _recipes_table("recipe_leads", {"model.init_args.lr": 2e-3}, "`edge_student.yaml` (lr 2e-3)"),
     "edge_student_seeds": edge_student_seeds_table,
     "ablations": ablations_table,
     "navigation": navigation_table,
