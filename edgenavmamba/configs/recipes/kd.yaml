@@ -14,7 +14,7 @@ split: test
 navigate: false
 latency_repeats: 50
 runs:
-  - name: teacher_converging  # about 5 hours on a 2-core CPU (2 epochs took 48 min on a Xeon)
+  - name: teacher_converging  # about 8 min an epoch alone on a 2-core AMD EPYC: 12 in about 1.6 h
     configs: [teacher.yaml, recipes/converging.yaml]
     max_epochs: 12
   - name: edge_student_kd
