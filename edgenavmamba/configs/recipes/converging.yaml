@@ -2,7 +2,8 @@
 # teacher, the paper's student, with or without KD): AdamW 1e-3, weight decay 0.05, 1 warm-up
 # epoch then a per-step cosine to 5%, and the ramped EMA of the weights (validated, checkpointed
 # and exported). Augmentation is the data module's default. The model and its loss stay the base
-# config's.
+# config's. It keeps lr 1e-3, the rate the KD study (recipes/kd.yaml) compares against through
+# recipes/edge_student_seeds.yaml; edge_student.yaml has since moved to 2e-3.
 #   edgenav fit --config configs/teacher.yaml --config configs/recipes/converging.yaml --trainer.max_epochs 12
 trainer:
   logger:
