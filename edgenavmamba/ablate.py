@@ -245,7 +245,6 @@ def train_run(study: StudyConfig, run: StudyRun) -> bool:
     check_run_folder(study, run)
     if epochs_done(folder / "checkpoints" / "last.ckpt") >= max_epochs(study, run):
         return False
-    folder.mkdir(parents=True, exist_ok=True)
     args = fit_arguments(study, run)
     log = folder / "fit.log"
     print(f"[{run.name}] edgenav {' '.join(args)}  (log: {log})", flush=True)
