@@ -403,6 +403,39 @@ def _recipes_rows(record: dict | None, base: dict[str, Any], base_name: str) -> 
     return _table(header, body) + note + _provenance(record)
 
 
+KD_TERMS = (("KL", "model.init_args.lambda_kd"), ("features", "model.init_args.lambda_feat"))
+
+
+def kd_table() -> str | None:
+    """KD at convergence (``recipes/kd.yaml``): the teacher and each distilled student on test,
+    under the no-KD edge student's seeds at the same recipe and budget (``edge_student_seeds``)."""
+    record = _load("kd")
+    if record is None:
+        return None
+    body = []
+    for r in record["rows"]:
+        overrides = r.get("overrides") or {}
+        distilled = "model.init_args.teacher_checkpoint" in overrides
+        terms = " + ".join(term for term, key in KD_TERMS if overrides.get(key) != 0.0) if distilled else "none"
+        minutes = "" if r["train_seconds"] is None else f"{r['train_seconds'] / 60:.0f}"
+        body.append([r["name"], f"`{r['variant']}`", terms, f"{r['map50']:.3f}", f"{r['map50_95']:.3f}",
+                     _recall(r, "0-16px"), _recall(r, "16-32px"), str(r["epochs"]), minutes])  # fmt: skip
+    seeds = _load("edge_student_seeds")
+    tests = [row for row in (seeds or {}).get("rows", []) if row["split"] == "test"]
+    if len(tests) > 1:
+        spread = [f"{statistics.mean(v):.3f} ± {statistics.stdev(v):.3f}"
+                  for v in ([t[k] for t in tests] for k in ("map50", "map50_95"))]  # fmt: skip
+        study = _load("edge_student_seeds_study") or {"rows": [{}], "max_epochs": {}}
+        epochs = "/".join(sorted({str(e) for e in study["max_epochs"].values()}))
+        body.append([f"no KD: the seeds study (lr 1e-3), mean ± std of {len(tests)}",
+                     f"`{study['rows'][0].get('variant')}`", "none", *spread, "", "", epochs, ""])  # fmt: skip
+    header = ["run", "detector", "KD terms", f"{record['rows'][0].get('split', 'val')} mAP@0.5", "mAP@0.5:0.95"]
+    header += ["recall 0-16 px", "recall 16-32 px", "epochs", "train min"]
+    missing = record.get("not_trained") or []
+    note = f"\nNot trained yet: {', '.join(f'`{m}`' for m in missing)}.\n" if missing else ""
+    return _table(header, body) + note + _provenance(record)
+
+
 def ablations_table() -> str | None:
     """Issue 7's table: every run of the study, with navigation success."""
     record = _load("ablations")
@@ -604,6 +637,7 @@ TABLES: dict[str, Callable[[], str | None]] = {
     "recipes": _recipes_table("recipes", {"model.init_args.lr": 1e-3}, "`edge_student.yaml` at lr 1e-3"),
     "recipe_leads": _recipes_table("recipe_leads", {"model.init_args.lr": 2e-3}, "`edge_student.yaml` (lr 2e-3)"),
     "edge_student_seeds": edge_student_seeds_table,
+    "kd": kd_table,
     "ablations": ablations_table,
     "navigation": navigation_table,
     "nav_variants": nav_variants_table,
