@@ -407,8 +407,8 @@ KD_TERMS = (("KL", "model.init_args.lambda_kd"), ("features", "model.init_args.l
 
 
 def kd_table() -> str | None:
-    """KD at convergence (``recipes/kd.yaml``): the teacher and each distilled student on test,
-    under the no-KD edge student's seeds at the same recipe and budget (``edge_student_seeds``)."""
+    """KD at convergence (``recipes/kd.yaml``): the teachers and each distilled student on test,
+    over the no-KD edge student's seeds at the same recipe and budget (``recipe_leads``)."""
     record = _load("kd")
     if record is None:
         return None
@@ -420,15 +420,14 @@ def kd_table() -> str | None:
         minutes = "" if r["train_seconds"] is None else f"{r['train_seconds'] / 60:.0f}"
         body.append([r["name"], f"`{r['variant']}`", terms, f"{r['map50']:.3f}", f"{r['map50_95']:.3f}",
                      _recall(r, "0-16px"), _recall(r, "16-32px"), str(r["epochs"]), minutes])  # fmt: skip
-    seeds = _load("edge_student_seeds")
-    tests = [row for row in (seeds or {}).get("rows", []) if row["split"] == "test"]
-    if len(tests) > 1:
+    # The no-KD edge student at the same recipe and budget: the leads study's lr 2e-3 seeds.
+    leads = (_load("recipe_leads") or {}).get("rows", [])
+    seeds = [r for r in leads if re.fullmatch(r"lead_lr_2e-3(_seed\d+)?", r["name"])]
+    if len(seeds) > 1:
         spread = [f"{statistics.mean(v):.3f} ± {statistics.stdev(v):.3f}"
-                  for v in ([t[k] for t in tests] for k in ("map50", "map50_95"))]  # fmt: skip
-        study = _load("edge_student_seeds_study") or {"rows": [{}], "max_epochs": {}}
-        epochs = "/".join(sorted({str(e) for e in study["max_epochs"].values()}))
-        body.append([f"no KD: the seeds study (lr 1e-3), mean ± std of {len(tests)}",
-                     f"`{study['rows'][0].get('variant')}`", "none", *spread, "", "", epochs, ""])  # fmt: skip
+                  for v in ([r[k] for r in seeds] for k in ("map50", "map50_95"))]  # fmt: skip
+        body.append([f"no KD: `lead_lr_2e-3`, mean ± std of {len(seeds)} seeds", f"`{seeds[0]['variant']}`", "none",
+                     *spread, "", "", str(seeds[0]["epochs"]), ""])  # fmt: skip
     header = ["run", "detector", "KD terms", f"{record['rows'][0].get('split', 'val')} mAP@0.5", "mAP@0.5:0.95"]
     header += ["recall 0-16 px", "recall 16-32 px", "epochs", "train min"]
     missing = record.get("not_trained") or []

@@ -98,15 +98,18 @@ def test_the_leads_study_runs_the_shipped_budget_with_one_change_a_row() -> None
     assert all(r.overrides["model.init_args.lr"] == 2.0e-3 for r in runs)
 
 
-def test_the_kd_study_trains_its_teacher_before_the_students_that_read_it() -> None:
+def test_the_kd_study_trains_its_teachers_before_the_students_that_read_them() -> None:
     study, _ = load_study("recipes/kd.yaml")
-    teacher, *students = study.runs
-    assert teacher.name == "teacher_converging" and study.split == "test" and not study.navigate
+    first, teacher, *students = study.runs
+    assert [first.name, teacher.name] == ["teacher_converging", "teacher_edge_recipe"]
+    assert study.split == "test" and not study.navigate
+    assert teacher.overrides == {"model.init_args.lr": 2.0e-3} and teacher.max_epochs is None  # edge_student.yaml's
     for student in students:
         teacher_checkpoint = student.overrides["model.init_args.teacher_checkpoint"]
-        assert teacher_checkpoint == "runs/teacher_converging/checkpoints/best.ckpt"
+        assert teacher_checkpoint == "runs/teacher_edge_recipe/checkpoints/best.ckpt"
+        assert student.overrides["model.init_args.lr"] == 2.0e-3
         assert student.configs == ["student.yaml", "recipes/converging.yaml"] and student.max_epochs is None
-    assert study.max_epochs == 24  # the edge student's budget (recipes/edge_student_seeds.yaml)
+    assert study.max_epochs == 24  # the edge student's budget (recipes/leads.yaml)
 
 
 def test_a_row_names_the_val_score_its_checkpoint_was_chosen_on() -> None:
@@ -123,9 +126,10 @@ def test_a_row_names_the_val_score_its_checkpoint_was_chosen_on() -> None:
         ("recipes/study.yaml", "recipe_no_ssm", {"model_kwargs": {"use_ssm": False}}),
         ("ablations/study.yaml", "student_hybrid_seed2", {"model": "edgenavmamba_student_hybrid"}),
         ("ablations/study.yaml", "student_d4", {"model_kwargs": {"d_state": 4, "scan_backend": "fused"}}),
-        ("recipes/kd.yaml", "teacher_converging", {"model": "edgenavmamba_teacher", "optimizer": "adamw"}),
+        ("recipes/kd.yaml", "teacher_converging", {"model": "edgenavmamba_teacher", "lr": 1e-3}),
+        ("recipes/kd.yaml", "teacher_edge_recipe", {"model": "edgenavmamba_teacher", "lr": 2e-3}),
         ("recipes/kd.yaml", "edge_student_kd_logits", {"model": "edgenavmamba_student_hybrid", "lambda_feat": 0.0}),
-        ("recipes/kd.yaml", "paper_student_kd", {"model": "edgenavmamba_student", "lambda_feat": 0.25}),
+        ("recipes/kd.yaml", "paper_student_kd", {"model": "edgenavmamba_student", "lambda_feat": 0.25, "lr": 2e-3}),
     ],
 )
 def test_shipped_study_rows_parse_into_the_config_they_name(study_file, name, expected, tmp_path, monkeypatch, capsys):
@@ -140,7 +144,7 @@ def test_shipped_study_rows_parse_into_the_config_they_name(study_file, name, ex
     assert expected.items() <= config["model"]["init_args"].items()
     assert config["trainer"]["logger"][0]["init_args"]["name"] == name
     if study_file == "recipes/kd.yaml":  # the converging recipe, the edge student's, on any base config
-        recipe = {"lr": 1e-3, "weight_decay": 0.05, "lr_schedule": "cosine"}
+        recipe = {"optimizer": "adamw", "weight_decay": 0.05, "lr_schedule": "cosine"}
         assert recipe.items() <= config["model"]["init_args"].items()
         callbacks = {c["class_path"].rsplit(".", 1)[-1]: c.get("init_args", {}) for c in config["trainer"]["callbacks"]}
         assert list(callbacks) == ["WarmupEMA", "ModelCheckpoint", "LearningRateMonitor", "Timer", "ExportCallback"]

@@ -1,27 +1,35 @@
-# KD at convergence: the teacher trained with the converging recipe, then the edge student
-# (edgenavmamba_student_hybrid) distilled from it with the edge student's recipe and budget
-# (24 epochs), with both KD terms and with each alone. The no-KD edge student at the same recipe,
-# budget and seed is recipes/edge_student_seeds.yaml's seed 0, edge_student (runs/edge_student);
-# its seeds give the spread a KD gain must beat. Last, the paper's student distilled the same way,
-# the file that ships as edgenavmamba_student. Rows are scored on the held-out test split.
+# KD at convergence: a teacher trained with the edge student's recipe and budget
+# (configs/edge_student.yaml: AdamW 2e-3, 24 epochs), then the edge student
+# (edgenavmamba_student_hybrid) distilled from it with that same recipe and budget, with both KD
+# terms and with each alone. The no-KD edge student at the same recipe, budget and seed is
+# recipes/leads.yaml's lead_lr_2e-3 (seed 0); its three seeds give the spread a KD gain must
+# beat. Last, the paper's student distilled the same way, the file that ships as
+# edgenavmamba_student. Rows are scored on the held-out test split.
 #   edgenav ablate --config recipes/kd.yaml --out benchmarks/results/kd.json --plot ''
-#   edgenav ablate --config recipes/kd.yaml --only teacher_converging --out benchmarks/results/kd.json --plot ''
-# The teacher runs first (the students read its best checkpoint). Each run resumes from
-# runs/NAME/checkpoints/last.ckpt; a run with max_epochs done is skipped.
+#   edgenav ablate --config recipes/kd.yaml --only teacher_edge_recipe --out benchmarks/results/kd.json --plot ''
+# The teachers run first (the students read teacher_edge_recipe's best checkpoint). Each run
+# resumes from runs/NAME/checkpoints/last.ckpt; a run with max_epochs done is skipped.
 data: data/shapes
 max_epochs: 24
 split: test
 navigate: false
 latency_repeats: 50
 runs:
-  - name: teacher_converging  # about 8 min an epoch alone on a 2-core AMD EPYC: 12 in about 1.6 h
+  # The converging overlay's lr 1e-3 for 12 epochs: about 6.5 min an epoch alone on a 2-core AMD
+  # EPYC. It stops short of the edge student (val mAP@0.5:0.95 0.86 against 0.89), so the teacher
+  # below trains with the student's whole recipe.
+  - name: teacher_converging
     configs: [teacher.yaml, recipes/converging.yaml]
     max_epochs: 12
+  - name: teacher_edge_recipe  # lr 2e-3, 24 epochs: about 2.6 h alone here
+    configs: [teacher.yaml, recipes/converging.yaml]
+    overrides: {model.init_args.lr: 2.0e-3}
   - name: edge_student_kd
     configs: [student.yaml, recipes/converging.yaml]
-    overrides: &distil_edge_student  # the edge student, from the teacher above
+    overrides: &distil_edge_student  # the edge student at its recipe, from the teacher above
       model.init_args.model: edgenavmamba_student_hybrid
-      model.init_args.teacher_checkpoint: runs/teacher_converging/checkpoints/best.ckpt
+      model.init_args.lr: 2.0e-3
+      model.init_args.teacher_checkpoint: runs/teacher_edge_recipe/checkpoints/best.ckpt
   - name: edge_student_kd_logits  # the KL term alone
     configs: [student.yaml, recipes/converging.yaml]
     overrides: {<<: *distil_edge_student, model.init_args.lambda_feat: 0.0}
@@ -30,4 +38,6 @@ runs:
     overrides: {<<: *distil_edge_student, model.init_args.lambda_kd: 0.0}
   - name: paper_student_kd  # the paper's student (edgenavmamba_student), distilled at this recipe: what ships as it
     configs: [student.yaml, recipes/converging.yaml]
-    overrides: {model.init_args.teacher_checkpoint: runs/teacher_converging/checkpoints/best.ckpt}
+    overrides:
+      model.init_args.lr: 2.0e-3
+      model.init_args.teacher_checkpoint: runs/teacher_edge_recipe/checkpoints/best.ckpt
