@@ -531,9 +531,12 @@ def _shipped_accuracy() -> dict[str, dict]:
         for key, value in record.items():
             if key.endswith("_onnx") and isinstance(value, dict) and "map50" in value:
                 accuracy[Path(value["weights"]).name] = value
-        for key, value in record.items():  # a detector shipped as a checkpoint is timed from its export
-            if key.endswith("_ckpt") and isinstance(value, dict) and "map50" in value:
-                accuracy.setdefault(Path(value["weights"]).with_suffix(".onnx").name, value)
+        # A detector shipped as a checkpoint is timed from its export; its shipped (``_stored``)
+        # copy's figures first, else its checkpoint's.
+        for suffix in ("_stored", "_ckpt"):
+            for key, value in record.items():
+                if key.endswith(suffix) and isinstance(value, dict) and "map50" in value:
+                    accuracy.setdefault(Path(value["weights"]).with_suffix(".onnx").name, value)
     return accuracy
 
 
