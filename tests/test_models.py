@@ -4,6 +4,7 @@ import pytest
 import timm
 import torch
 from timm.layers import LayerNorm2d
+from torchvision.ops import box_iou
 
 import edgenavmamba  # noqa: F401  (registers the variants with timm)
 from edgenavmamba.errors import InputShapeError, UnknownModelError
@@ -163,6 +164,35 @@ def test_relu_and_dense_head_change_only_the_conv_layers() -> None:
         create_detector("edgenavmamba_tiny", conv_act="gelu")
     with pytest.raises(ValueError, match="unknown head conv"):
         create_detector("edgenavmamba_tiny", head_conv="deformable")
+
+
+def test_the_anchor_shift_starts_as_the_plain_head_and_draws_a_sliver_no_cell_centre_holds() -> None:
+    torch.manual_seed(0)
+    plain = create_detector("edgenavmamba_tiny").eval()
+    shifted = create_detector("edgenavmamba_tiny", head_anchor_shift=True).eval()
+    state = shifted.state_dict()
+    for name, value in plain.state_dict().items():
+        state[name] = value if value.shape == state[name].shape else torch.cat([value, state[name][len(value) :]])
+    shifted.load_state_dict(state)
+    images = torch.randn(1, 3, 64, 64)
+    with torch.no_grad():
+        torch.testing.assert_close(shifted(images), plain(images))  # zero shift at initialisation
+
+    # A sliver 4 px wide midway between the cell centres at x = 12 and 20 (stride 8), as the frame
+    # cuts a box: the plain head's cells can at best draw [12, 18] or [14, 20] (IoU 0.67).
+    sliver = torch.tensor([[14.0, 0.0, 18.0, 40.0]]) / 64
+    ious = {}
+    for head in (plain.head, shifted.head):
+        raw = torch.zeros(1, head.predict.out_channels, 8, 8, requires_grad=True)
+        optimizer = torch.optim.Adam([raw], lr=0.05)
+        for _ in range(400):  # the best box the cell at x = 12, y = 20 can draw
+            box = head.decode(raw, (64, 64))[0, 2 * 8 + 1, :4]
+            loss = (box - sliver[0]).abs().sum()
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+        ious[head.anchor_shift] = box_iou(box.detach()[None], sliver).item()
+    assert ious[True] > 0.95 and ious[False] < 0.7
 
 
 def test_the_hybrid_variant_loads_the_shipped_edge_student() -> None:

@@ -91,7 +91,8 @@ def test_the_seeds_study_repeats_the_shipped_recipe_at_three_seeds() -> None:
 def test_the_leads_study_runs_the_shipped_budget_with_one_change_a_row() -> None:
     study, _ = load_study("recipes/leads.yaml")
     runs = study.runs
-    assert [r.name for r in runs] == ["lead_lr_2e-3", "lead_lr_2e-3_seed1", "lead_lr_2e-3_seed2", "lead_no_ssm"]
+    names = ["lead_lr_2e-3", "lead_lr_2e-3_seed1", "lead_lr_2e-3_seed2", "lead_no_ssm", "lead_anchor_shift"]
+    assert [r.name for r in runs] == names
     assert study.max_epochs == 24 and study.split == "test" and not study.navigate
     assert all(r.configs == ["edge_student.yaml"] for r in runs)
     assert [r.overrides.get("seed_everything", 0) for r in runs[:3]] == [0, 1, 2]
@@ -126,6 +127,7 @@ def test_a_row_names_the_val_score_its_checkpoint_was_chosen_on() -> None:
         ("recipes/study.yaml", "recipe_no_ssm", {"model_kwargs": {"use_ssm": False}}),
         ("ablations/study.yaml", "student_hybrid_seed2", {"model": "edgenavmamba_student_hybrid"}),
         ("ablations/study.yaml", "student_d4", {"model_kwargs": {"d_state": 4, "scan_backend": "fused"}}),
+        ("recipes/leads.yaml", "lead_anchor_shift", {"model_kwargs": {"head_anchor_shift": True}, "lr": 2e-3}),
         ("recipes/kd.yaml", "teacher_converging", {"model": "edgenavmamba_teacher", "lr": 1e-3}),
         ("recipes/kd.yaml", "teacher_edge_recipe", {"model": "edgenavmamba_teacher", "lr": 2e-3}),
         ("recipes/kd.yaml", "edge_student_kd_logits", {"model": "edgenavmamba_student_hybrid", "lambda_feat": 0.0}),

@@ -344,6 +344,11 @@ class DetectionHead(nn.Module):
     predicts an objectness logit, class logits and distances to the four box sides (FCOS style).
     Outputs ``(batch, cells, 4 + 1 + num_classes)``: ``x1, y1, x2, y2`` normalised to [0, 1], then
     the objectness logit, then the class logits.
+
+    ``anchor_shift`` lets each cell move the point its four distances start from by up to one cell
+    (two more output channels, ``tanh``-bounded, zero at initialisation). Without it a box must
+    hold its cell's centre, so a sliver narrower than a cell, cut by the frame between two cell
+    centres, cannot be drawn tightly by any cell.
     """
 
     def __init__(
@@ -354,6 +359,7 @@ class DetectionHead(nn.Module):
         tower_depth: int = 3,
         conv: HeadConv = "separable",
         act: ConvActivation = "silu",
+        anchor_shift: bool = False,
     ) -> None:
         super().__init__()
         if conv not in ("separable", "dense"):
@@ -365,8 +371,12 @@ class DetectionHead(nn.Module):
         self.lateral = nn.ModuleList(nn.Conv2d(d, head_dim, 1, bias=False) for d in in_dims[1:])
         self.fuse = nn.ModuleList(block(head_dim, head_dim, act) for _ in in_dims[1:-1])
         self.tower = nn.Sequential(*(block(head_dim, head_dim, act) for _ in range(tower_depth)))
-        self.predict = nn.Conv2d(head_dim, 4 + 1 + num_classes, 1)
+        self.anchor_shift = anchor_shift
+        self.predict = nn.Conv2d(head_dim, 4 + 1 + num_classes + (2 if anchor_shift else 0), 1)
         nn.init.constant_(self.predict.bias[4], -4.0)  # few cells hold an object: start near p=0.02
+        if anchor_shift:  # the shift channels come last and start at zero: the unshifted head's boxes
+            nn.init.zeros_(self.predict.weight[5 + num_classes :])
+            nn.init.zeros_(self.predict.bias[5 + num_classes :])
 
     def forward(self, features: Sequence[Tensor], image_size: tuple[int, int]) -> Tensor:
         maps = [lateral(f) for lateral, f in zip(self.lateral, features[1:], strict=True)]
@@ -384,8 +394,12 @@ class DetectionHead(nn.Module):
         scale = raw.new_tensor([self.stride / img_w, self.stride / img_h] * 2).view(1, 4, 1, 1)
         ltrb = F.softplus(raw[:, :4]) * scale
         cx, cy = xs.view(1, 1, cols), ys.view(1, rows, 1)
+        scores_end = 5 + self.num_classes
+        if self.anchor_shift:
+            shift = torch.tanh(raw[:, scores_end:]) * scale[:, :2]
+            cx, cy = cx + shift[:, 0], cy + shift[:, 1]
         boxes = torch.stack([cx - ltrb[:, 0], cy - ltrb[:, 1], cx + ltrb[:, 2], cy + ltrb[:, 3]], dim=1)
-        out = torch.cat([boxes, raw[:, 4:]], dim=1)
+        out = torch.cat([boxes, raw[:, 4:scores_end]], dim=1)
         return out.flatten(2).transpose(1, 2)
 
 
@@ -420,6 +434,7 @@ class EdgeNavMamba(nn.Module):
     ``conv_act`` is the activation of the conv layers (stem, conv branches, head; the gate before
     each scan stays SiLU), and ``head_conv`` the head's blocks: depthwise-separable, or dense 3x3
     convs. ReLU and dense convs are what int8 speeds up in onnxruntime (docs/edge.md, "int8").
+    ``head_anchor_shift`` lets each head cell move its anchor point (see :class:`DetectionHead`).
     """
 
     def __init__(
@@ -442,6 +457,7 @@ class EdgeNavMamba(nn.Module):
         delta_activation: DeltaActivation = "softplus",
         conv_act: ConvActivation = "silu",
         head_conv: HeadConv = "separable",
+        head_anchor_shift: bool = False,
     ) -> None:
         super().__init__()
         if len(dims) != 4 or len(depths) != 4 or len(scan_strides) != 4:
@@ -478,7 +494,7 @@ class EdgeNavMamba(nn.Module):
             )
             for i in range(4)
         )
-        self.head = DetectionHead(dims, num_classes, head_dim, head_depth, head_conv, conv_act)
+        self.head = DetectionHead(dims, num_classes, head_dim, head_depth, head_conv, conv_act, head_anchor_shift)
         self.feature_info = [dict(num_chs=d, reduction=4 * 2**i, module=f"stages.{i}") for i, d in enumerate(dims)]
 
     def set_scan_backend(self, backend: ScanBackend) -> None:

@@ -1,7 +1,8 @@
 # The recipe study's leads (configs/recipes/study.yaml, 6 epochs) at the shipped budget: the edge
 # student (configs/edge_student.yaml) for 24 epochs, as its three seeds at lr 1e-3 in
 # edge_student_seeds.yaml were. lr 2e-3 at three seeds, now edge_student.yaml's rate (the edge
-# student ships the best of them on val), and the no-SSM edge student at that rate. Selected on val,
+# student ships the best of them on val), the no-SSM edge student at that rate, and the head whose
+# cells may move their anchor point (for the slivers the frame cuts). Selected on val,
 # scored on the held-out test split. The rows pin lr 2e-3, so their records hold if the default moves.
 #   edgenav ablate --config recipes/leads.yaml --out benchmarks/results/recipe_leads.json --plot ''
 #   edgenav ablate --config recipes/leads.yaml --only lead_lr_2e-3 --out ...
@@ -22,3 +23,6 @@ runs:
   - name: lead_no_ssm  # the design card's ablation: no SSM branch, every block conv-only
     configs: [edge_student.yaml]
     overrides: {model.init_args.lr: 2.0e-3, model.init_args.model_kwargs: {use_ssm: false}}
+  - name: lead_anchor_shift  # each head cell may move its anchor point by up to a cell (DetectionHead)
+    configs: [edge_student.yaml]
+    overrides: {model.init_args.lr: 2.0e-3, model.init_args.model_kwargs: {head_anchor_shift: true}}
