@@ -350,11 +350,16 @@ def edge_student_seeds_table() -> str | None:
         spread = []
         for key in ("map50", "map50_95"):
             values = [t[key] for t in tests]
-            spread.append(f"**{statistics.mean(values):.3f} ± {statistics.stdev(values):.3f}**")
+            spread.append(f"**{_mean_std(values)}**")
         body.append([f"mean ± std of {len(tests)} seeds", "", "", *spread, "", ""])
     header = ["seed", "val mAP@0.5", "val mAP@0.5:0.95", "test mAP@0.5", "test mAP@0.5:0.95"]
     header += ["test recall 0-16 px", "test recall 16-32 px"]
     return _table(header, body) + _provenance(record)
+
+
+def _mean_std(values: list[float]) -> str:
+    """``mean ± sample std`` of seed results, to 3 places."""
+    return f"{statistics.mean(values):.3f} ± {statistics.stdev(values):.3f}"
 
 
 def _seed_spreads(rows: list[dict], columns: int, first_metric: int) -> list[list[str]]:
@@ -369,7 +374,7 @@ def _seed_spreads(rows: list[dict], columns: int, first_metric: int) -> list[lis
         line = [f"{name}, mean ± std of {len(runs)} seeds"] + [""] * (columns - 1)
         for offset, key in enumerate(("map50", "map50_95")):
             values = [r[key] for r in runs]
-            line[first_metric + offset] = f"**{statistics.mean(values):.3f} ± {statistics.stdev(values):.3f}**"
+            line[first_metric + offset] = f"**{_mean_std(values)}**"
         lines.append(line)
     return lines
 
@@ -424,8 +429,7 @@ def kd_table() -> str | None:
     leads = (_load("recipe_leads") or {}).get("rows", [])
     seeds = [r for r in leads if re.fullmatch(r"lead_lr_2e-3(_seed\d+)?", r["name"])]
     if len(seeds) > 1:
-        spread = [f"{statistics.mean(v):.3f} ± {statistics.stdev(v):.3f}"
-                  for v in ([r[k] for r in seeds] for k in ("map50", "map50_95"))]  # fmt: skip
+        spread = [_mean_std([r[k] for r in seeds]) for k in ("map50", "map50_95")]
         body.append([f"no KD: `lead_lr_2e-3`, mean ± std of {len(seeds)} seeds", f"`{seeds[0]['variant']}`", "none",
                      *spread, "", "", str(seeds[0]["epochs"]), ""])  # fmt: skip
     header = ["run", "detector", "KD terms", f"{record['rows'][0].get('split', 'val')} mAP@0.5", "mAP@0.5:0.95"]
