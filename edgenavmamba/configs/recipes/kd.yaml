@@ -21,7 +21,10 @@ runs:
   - name: teacher_converging
     configs: [teacher.yaml, recipes/converging.yaml]
     max_epochs: 12
-  - name: teacher_edge_recipe  # lr 2e-3, 24 epochs: about 2.6 h alone here
+  # lr 2e-3, 24 epochs: 188 min here, test 0.980 / 0.905; it ships as edgenavmamba_teacher. A KD
+  # epoch of the edge student takes about 9 min, 2.5x a no-KD one: the teacher's forward pass
+  # costs more than the student's whole training step.
+  - name: teacher_edge_recipe
     configs: [teacher.yaml, recipes/converging.yaml]
     overrides: {model.init_args.lr: 2.0e-3}
   - name: edge_student_kd
