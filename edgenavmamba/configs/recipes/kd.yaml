@@ -21,7 +21,7 @@ runs:
   - name: teacher_converging
     configs: [teacher.yaml, recipes/converging.yaml]
     max_epochs: 12
-  # lr 2e-3, 24 epochs: 188 min here, test 0.980 / 0.905; it ships as edgenavmamba_teacher. A KD
+  # lr 2e-3, 24 epochs: 189 min here, test 0.980 / 0.905; it ships as edgenavmamba_teacher. A KD
   # epoch of the edge student takes about 9 min, 2.5x a no-KD one: the teacher's forward pass
   # costs more than the student's whole training step.
   - name: teacher_edge_recipe
