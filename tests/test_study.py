@@ -99,17 +99,22 @@ def test_the_leads_study_runs_the_shipped_budget_with_one_change_a_row() -> None
     assert all(r.overrides["model.init_args.lr"] == 2.0e-3 for r in runs)
 
 
-def test_the_kd_study_trains_its_teachers_before_the_students_that_read_them() -> None:
+def test_the_kd_study_pairs_each_distilled_student_with_the_shipped_teacher() -> None:
     study, _ = load_study("recipes/kd.yaml")
     first, teacher, *students = study.runs
     assert [first.name, teacher.name] == ["teacher_converging", "teacher_edge_recipe"]
     assert study.split == "test" and not study.navigate
     assert teacher.overrides == {"model.init_args.lr": 2.0e-3} and teacher.max_epochs is None  # edge_student.yaml's
-    for student in students:
-        teacher_checkpoint = student.overrides["model.init_args.teacher_checkpoint"]
-        assert teacher_checkpoint == "runs/teacher_edge_recipe/checkpoints/best.ckpt"
+    distilled = [s for s in students if "model.init_args.teacher_checkpoint" in s.overrides]
+    assert [s.name for s in students if s not in distilled] == ["paper_student_no_kd"]
+    shipped_teacher = "edgenavmamba/weights/edgenavmamba_teacher.ckpt"  # teacher_edge_recipe's best, as shipped
+    for student in distilled:
+        assert student.overrides["model.init_args.teacher_checkpoint"] == shipped_teacher
         assert student.overrides["model.init_args.lr"] == 2.0e-3
         assert student.configs == ["student.yaml", "recipes/converging.yaml"] and student.max_epochs is None
+    no_kd = next(s for s in students if s not in distilled)  # the paper's student at the edge recipe, from labels
+    assert no_kd.configs == ["edge_student.yaml"] and no_kd.max_epochs is None
+    assert no_kd.overrides == {"model.init_args.model": "edgenavmamba_student", "model.init_args.lr": 2.0e-3}
     assert study.max_epochs == 24  # the edge student's budget (recipes/leads.yaml)
 
 

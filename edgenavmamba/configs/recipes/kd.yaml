@@ -7,8 +7,9 @@
 # edgenavmamba_student. Rows are scored on the held-out test split.
 #   edgenav ablate --config recipes/kd.yaml --out benchmarks/results/kd.json --plot ''
 #   edgenav ablate --config recipes/kd.yaml --only teacher_edge_recipe --out benchmarks/results/kd.json --plot ''
-# The teachers run first (the students read teacher_edge_recipe's best checkpoint). Each run
-# resumes from runs/NAME/checkpoints/last.ckpt; a run with max_epochs done is skipped.
+# The students distil from the shipped teacher file (teacher_edge_recipe's best checkpoint, stored
+# as float16 with the same val mAP), so they need no teacher run on the machine. Each run resumes
+# from runs/NAME/checkpoints/last.ckpt; a run with max_epochs done is skipped.
 data: data/shapes
 max_epochs: 24
 split: test
@@ -32,15 +33,20 @@ runs:
     overrides: &distil_edge_student  # the edge student at its recipe, from the teacher above
       model.init_args.model: edgenavmamba_student_hybrid
       model.init_args.lr: 2.0e-3
-      model.init_args.teacher_checkpoint: runs/teacher_edge_recipe/checkpoints/best.ckpt
+      model.init_args.teacher_checkpoint: edgenavmamba/weights/edgenavmamba_teacher.ckpt
   - name: edge_student_kd_logits  # the KL term alone
     configs: [student.yaml, recipes/converging.yaml]
     overrides: {<<: *distil_edge_student, model.init_args.lambda_feat: 0.0}
   - name: edge_student_kd_features  # the feature term alone
     configs: [student.yaml, recipes/converging.yaml]
     overrides: {<<: *distil_edge_student, model.init_args.lambda_kd: 0.0}
-  - name: paper_student_kd  # the paper's student (edgenavmamba_student), distilled at this recipe: what ships as it
+  # The paper's student (edgenavmamba_student) from labels alone at the edge student's recipe and
+  # budget, and then distilled the same way. The better of the two on val ships as it.
+  - name: paper_student_no_kd
+    configs: [edge_student.yaml]
+    overrides: {model.init_args.model: edgenavmamba_student, model.init_args.lr: 2.0e-3}
+  - name: paper_student_kd
     configs: [student.yaml, recipes/converging.yaml]
     overrides:
       model.init_args.lr: 2.0e-3
-      model.init_args.teacher_checkpoint: runs/teacher_edge_recipe/checkpoints/best.ckpt
+      model.init_args.teacher_checkpoint: edgenavmamba/weights/edgenavmamba_teacher.ckpt
