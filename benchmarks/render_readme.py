@@ -528,19 +528,16 @@ def _bench_table(name: str) -> Callable[[], str | None]:
 
 def _shipped_accuracy() -> dict[str, dict]:
     """Val mAP of each shipped ONNX file (a detector shipped as a checkpoint: that), by file name, from
-    ``benchmarks/ship_weights.py``'s results."""
+    ``benchmarks/ship_weights.py``'s results; where several ships name a file, the newest."""
+    records = [json.loads(path.read_text()) for path in RESULTS.glob("shipped_*weights.json")]
     accuracy = {}
-    for path in sorted(RESULTS.glob("shipped_*weights.json")):
-        record = json.loads(path.read_text())
-        for key, value in record.items():
-            if key.endswith("_onnx") and isinstance(value, dict) and "map50" in value:
-                accuracy[Path(value["weights"]).name] = value
-        # A detector shipped as a checkpoint is timed from its export; its shipped (``_stored``)
-        # copy's figures first, else its checkpoint's.
-        for suffix in ("_stored", "_ckpt"):
+    for record in sorted(records, key=lambda r: r.get("date", "")):
+        # Within one ship: a checkpoint's figures, over them its shipped (``_stored``) copy's, and
+        # over both the ONNX file's. A detector shipped as a checkpoint is timed from its export.
+        for suffix in ("_ckpt", "_stored", "_onnx"):
             for key, value in record.items():
                 if key.endswith(suffix) and isinstance(value, dict) and "map50" in value:
-                    accuracy.setdefault(Path(value["weights"]).with_suffix(".onnx").name, value)
+                    accuracy[Path(value["weights"]).with_suffix(".onnx").name] = value
     return accuracy
 
 

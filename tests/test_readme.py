@@ -1,6 +1,7 @@
 """The tables of the README and of docs/*.md are generated from benchmarks/results, and stay in sync."""
 
 import importlib.util
+import json
 from pathlib import Path
 
 import pytest
@@ -37,3 +38,22 @@ def test_ci_runs_the_readme_test_command() -> None:
     command = readme[marker:].split("```bash\n", 1)[1].split("\n", 1)[0]
     assert "pip install" in command and "pytest" in command
     assert "ci-test-command" in (ROOT / ".ci" / "run").read_text()
+
+
+def test_the_models_table_takes_each_file_from_its_newest_ship(tmp_path: Path, monkeypatch) -> None:
+    def ship(name: str, date: str, **entries: float) -> None:
+        record = {"date": date}
+        for key, map50 in entries.items():
+            suffix = ".onnx" if key.endswith("_onnx") else ".ckpt"
+            record[key] = {"weights": f"edgenavmamba/weights/{key.rsplit('_', 1)[0]}{suffix}", "map50": map50}
+        (tmp_path / f"shipped_{name}weights.json").write_text(json.dumps(record))
+
+    ship("", "2026-12-01", student_ckpt=0.84, teacher_ckpt=0.97, teacher_stored=0.96)
+    ship("aa_", "2026-11-01", student_ckpt=0.50)  # sorts first, the oldest ship
+    ship("student_", "2026-12-18", student_ckpt=0.97)
+    ship("zz_", "2026-12-20", student_ckpt=0.99)  # sorts last, the newest ship
+    ship("hybrid_", "2026-12-10", hybrid_ckpt=0.90, hybrid_onnx=0.91)
+    monkeypatch.setattr(RENDER, "RESULTS", tmp_path)
+    accuracy = {name: result["map50"] for name, result in RENDER._shipped_accuracy().items()}
+    # the newest ship of each file; within one, the shipped copy over its source and ONNX over both
+    assert accuracy == {"student.onnx": 0.99, "teacher.onnx": 0.96, "hybrid.onnx": 0.91}
