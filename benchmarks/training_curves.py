@@ -8,6 +8,10 @@ wall time of every ``val/map50_95`` and ``val/map50`` value, counted from the ru
 summed over resumed versions. When a run's ``study_result.json`` (from ``edgenav ablate``) exists,
 its final test figure is marked at the end of its curve. The test split
 is never read during fit, so only the end point is a test figure.
+
+``--earlier benchmarks/results/training_curves.json`` takes the curve of a run that is no longer
+under ``runs/`` (trained on another machine) from that earlier record, and each curve names its
+source: ``runs/NAME``, or the run folder and the commit of the record it was first read at.
 """
 
 from __future__ import annotations
@@ -62,6 +66,19 @@ def final_test(folder: Path) -> dict | None:
     return {"split": row.get("split", "val"), "map50": row["map50"], "map50_95": row["map50_95"]}
 
 
+def earlier_curves(path: Path | None) -> dict[str, dict]:
+    """The curves of an earlier record of this script, each naming where it was first read."""
+    if path is None:
+        return {}
+    try:
+        record = json.loads(path.read_text())
+        runs = record["runs"]
+        commit = record["commit"]
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        raise ValueError(f"{path}: not a training_curves record ({type(error).__name__})") from error
+    return {name: {"source": f"runs/{name} at commit {commit[:12]}", **curve} for name, curve in runs.items()}
+
+
 def plot(curves: dict[str, dict], out: Path) -> Path:
     import matplotlib
 
@@ -95,15 +112,25 @@ def main() -> int:
     parser.add_argument("--runs", nargs="+", required=True, help="run names under runs/")
     parser.add_argument("--out", type=Path, default=RUNS / "training_curves.json")
     parser.add_argument("--plot", type=Path, default=None)
+    parser.add_argument("--earlier", type=Path, help="an earlier record: the curves of runs no longer under runs/")
     args = parser.parse_args()
     commit = git_commit()  # the code measured, whatever lands while it runs
+    try:
+        earlier = earlier_curves(args.earlier)
+    except ValueError as error:
+        print(f"training_curves: error: {error}", file=sys.stderr)
+        return 2
     curves = {}
     for name in args.runs:
         folder = RUNS / name
-        if not folder.is_dir():
-            print(f"training_curves: error: {folder}: no such run", file=sys.stderr)
+        if folder.is_dir():
+            curves[name] = {"source": f"runs/{name}", "points": read_curve(folder), "final_test": final_test(folder)}
+        elif name in earlier:
+            curves[name] = earlier[name]
+        else:
+            hint = f", nor in {args.earlier}" if args.earlier else "; --earlier RECORD takes it from an earlier record"
+            print(f"training_curves: error: {folder}: no such run{hint}", file=sys.stderr)
             return 2
-        curves[name] = {"points": read_curve(folder), "final_test": final_test(folder)}
     write_results(args.out, {"benchmark": "training_curves", "runs": curves}, commit=commit)
     print(f"wrote {args.out}")
     if args.plot:
