@@ -439,6 +439,22 @@ def kd_table() -> str | None:
     return _table(header, body) + note + _provenance(record)
 
 
+def train_speed_table() -> str | None:
+    """``benchmarks/train_speed.py``: a training step of each detector, and what distillation adds."""
+    record = _load("train_speed")
+    if record is None:
+        return None
+    steps = {r["run"]: r["seconds_per_step"] for r in record["rows"]}
+    rows = []
+    for r in record["rows"]:
+        plain = steps.get(r["run"].replace("(KD)", "(no KD)")) if r["run"].endswith("(KD)") else None
+        ratio = f"{r['seconds_per_step'] / plain:.2f}x" if plain else ""
+        rows.append([r["run"], f"{r['seconds_per_step']:.2f}", f"{r['minutes_per_epoch']:.1f}", ratio])
+    images = record.get("train_images", 5500)
+    header = ["training step (batch 32, 224 px)", "s / step", f"min / epoch of {images:,} images", "KD / no KD"]
+    return _table(header, rows) + _provenance(record)
+
+
 def ablations_table() -> str | None:
     """Issue 7's table: every run of the study, with navigation success."""
     record = _load("ablations")
@@ -641,6 +657,7 @@ TABLES: dict[str, Callable[[], str | None]] = {
     "recipe_leads": _recipes_table("recipe_leads", {"model.init_args.lr": 2e-3}, "`edge_student.yaml` (lr 2e-3)"),
     "edge_student_seeds": edge_student_seeds_table,
     "kd": kd_table,
+    "train_speed": train_speed_table,
     "ablations": ablations_table,
     "navigation": navigation_table,
     "nav_variants": nav_variants_table,

@@ -1,6 +1,8 @@
-"""Training step time on this machine: teacher, student and a distillation step, batch 32 at 224.
+"""Training step time on this machine: the teacher, and each student with and without distillation.
 
-Use it to plan a run: an epoch of the 5,500-image set is 155 steps.
+Batch 32 at 224, the real losses and optimizer, synthetic images: data loading and validation are
+not counted. Use it to plan a run: an epoch of the default set's 4,400 train images is 138 steps.
+A distillation step adds the frozen teacher's forward pass to the student's step.
 
     python benchmarks/train_speed.py       # writes benchmarks/results/train_speed.json
 """
@@ -8,6 +10,7 @@ Use it to plan a run: an epoch of the 5,500-image set is 155 steps.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -35,6 +38,7 @@ def main() -> None:
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--image-size", type=int, default=224)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--train-images", type=int, default=4400, help="images an epoch steps through")
     parser.add_argument("--out", type=Path, default=RESULTS / "train_speed.json")
     args = parser.parse_args()
     commit = git_commit()  # the code measured, whatever lands while it runs
@@ -44,11 +48,12 @@ def main() -> None:
         teacher = DetectorModule(model="edgenavmamba_teacher")
         ckpt = Path(tmp) / "teacher.ckpt"
         torch.save({"state_dict": teacher.state_dict(), "hyper_parameters": dict(teacher.hparams)}, ckpt)
-        modules = {
-            "teacher": teacher,
-            "student (no KD)": DetectorModule(model="edgenavmamba_student"),
-            "student (KD)": DistillationModule(teacher_checkpoint=str(ckpt)),
-        }
+        modules = {"teacher": teacher}
+        students = {"edge student": "edgenavmamba_student_hybrid", "paper's student": "edgenavmamba_student"}
+        for label, variant in students.items():
+            modules[f"{label} (no KD)"] = DetectorModule(model=variant)
+            modules[f"{label} (KD)"] = DistillationModule(teacher_checkpoint=str(ckpt), model=variant)
+        steps_per_epoch = math.ceil(args.train_images / args.batch_size)
         for name, module in modules.items():
             module.train()
             optimizer = torch.optim.Adam(module.trainable_parameters(), lr=1e-4)
@@ -67,12 +72,13 @@ def main() -> None:
                 {
                     "run": name,
                     "seconds_per_step": stats["p50_ms"] / 1e3,
-                    "minutes_per_epoch": stats["p50_ms"] * 155 / 6e4,
+                    "minutes_per_epoch": stats["p50_ms"] * steps_per_epoch / 6e4,
                 }
             )
             print(f"{name}: {stats['p50_ms'] / 1e3:.2f} s/step")
     payload = {"benchmark": "train_speed", "batch_size": args.batch_size, "image_size": args.image_size,
-               "threads": torch.get_num_threads(), "cpus": os.cpu_count(), "rows": rows}  # fmt: skip
+               "threads": torch.get_num_threads(), "cpus": os.cpu_count(), "train_images": args.train_images,
+               "rows": rows}  # fmt: skip
     write_results(args.out, payload, commit=commit)
     print(f"wrote {args.out}")
 
