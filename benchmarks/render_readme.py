@@ -11,12 +11,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import re
 import statistics
 import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+
+from edgenavmamba.measure import short_commit
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"
@@ -39,7 +42,7 @@ def _load(name: str) -> dict | None:
 
 def _provenance(record: dict) -> str:
     machine = record["machine"]
-    commit = record["commit"][:12] + ("-dirty" if record["commit"].endswith("-dirty") else "")
+    commit = short_commit(record["commit"])
     return (
         f"\n_From `{record['command']}` at commit `{commit}` on {record['date'][:10]}, "
         f"{machine['cpu']} ({machine['cores']} cores)._\n"
@@ -444,14 +447,16 @@ def train_speed_table() -> str | None:
     record = _load("train_speed")
     if record is None:
         return None
-    steps = {r["run"]: r["seconds_per_step"] for r in record["rows"]}
+    seconds = {r["run"]: r["seconds_per_step"] for r in record["rows"]}
+    batch, size = record.get("batch_size", 32), record.get("image_size", 224)
+    # Older records lack train_images; their minutes were taken at another epoch length, so recompute.
+    steps = math.ceil(record["train_images"] / batch) if "train_images" in record else TRAIN_STEPS_PER_EPOCH
     rows = []
     for r in record["rows"]:
-        plain = steps.get(r["run"].replace("(KD)", "(no KD)")) if r["run"].endswith("(KD)") else None
+        plain = seconds.get(r["run"].replace("(KD)", "(no KD)")) if r["run"].endswith("(KD)") else None
         ratio = f"{r['seconds_per_step'] / plain:.2f}x" if plain else ""
-        rows.append([r["run"], f"{r['seconds_per_step']:.2f}", f"{r['minutes_per_epoch']:.1f}", ratio])
-    images = record.get("train_images", 5500)
-    header = ["training step (batch 32, 224 px)", "s / step", f"min / epoch of {images:,} images", "KD / no KD"]
+        rows.append([r["run"], f"{r['seconds_per_step']:.2f}", f"{r['seconds_per_step'] * steps / 60:.1f}", ratio])
+    header = [f"training step (batch {batch}, {size} px)", "s / step", f"min / epoch ({steps} steps)", "KD / no KD"]
     return _table(header, rows) + _provenance(record)
 
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import torch
 
-from edgenavmamba.measure import git_commit, latency_stats, write_results
+from edgenavmamba.measure import git_commit, round_robin, write_results
 from edgenavmamba.training import DetectorModule, DistillationModule
 
 RESULTS = Path(__file__).parent / "results"
@@ -37,7 +37,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--image-size", type=int, default=224)
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--train-images", type=int, default=4400, help="images an epoch steps through")
     parser.add_argument("--out", type=Path, default=RESULTS / "train_speed.json")
     args = parser.parse_args()
@@ -54,6 +54,7 @@ def main() -> None:
             modules[f"{label} (no KD)"] = DetectorModule(model=variant)
             modules[f"{label} (KD)"] = DistillationModule(teacher_checkpoint=str(ckpt), model=variant)
         steps_per_epoch = math.ceil(args.train_images / args.batch_size)
+        steps = {}
         for name, module in modules.items():
             module.train()
             optimizer = torch.optim.Adam(module.trainable_parameters(), lr=1e-4)
@@ -67,15 +68,18 @@ def main() -> None:
                 loss.backward()
                 optimizer.step()
 
-            stats = latency_stats(step, repeats=args.repeats, warmup=2)
+            steps[name] = step
+        # In turn, round by round: the KD / no KD ratio compares rows, so the host's noise must fall on all.
+        stats = round_robin(steps, repeats=args.repeats, warmup=2, progress=True)
+        for name, timing in stats.items():
             rows.append(
                 {
                     "run": name,
-                    "seconds_per_step": stats["p50_ms"] / 1e3,
-                    "minutes_per_epoch": stats["p50_ms"] * steps_per_epoch / 6e4,
+                    "seconds_per_step": timing["p50_ms"] / 1e3,
+                    "minutes_per_epoch": timing["p50_ms"] * steps_per_epoch / 6e4,
                 }
             )
-            print(f"{name}: {stats['p50_ms'] / 1e3:.2f} s/step")
+            print(f"{name}: {timing['p50_ms'] / 1e3:.2f} s/step")
     payload = {"benchmark": "train_speed", "batch_size": args.batch_size, "image_size": args.image_size,
                "threads": torch.get_num_threads(), "cpus": os.cpu_count(), "train_images": args.train_images,
                "rows": rows}  # fmt: skip

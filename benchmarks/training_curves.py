@@ -21,7 +21,7 @@ import json
 import sys
 from pathlib import Path
 
-from edgenavmamba.measure import atomic_output, git_commit, write_results
+from edgenavmamba.measure import atomic_output, git_commit, short_commit, write_results
 
 RUNS = Path("runs")
 
@@ -72,11 +72,10 @@ def earlier_curves(path: Path | None) -> dict[str, dict]:
         return {}
     try:
         record = json.loads(path.read_text())
-        runs = record["runs"]
-        commit = record["commit"]
-    except (OSError, ValueError, KeyError, TypeError) as error:
+        commit = short_commit(record["commit"])
+        return {name: {"source": f"runs/{name} at commit {commit}", **curve} for name, curve in record["runs"].items()}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as error:
         raise ValueError(f"{path}: not a training_curves record ({type(error).__name__})") from error
-    return {name: {"source": f"runs/{name} at commit {commit[:12]}", **curve} for name, curve in runs.items()}
 
 
 def plot(curves: dict[str, dict], out: Path) -> Path:

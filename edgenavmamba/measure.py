@@ -134,6 +134,11 @@ def git_commit() -> str:
     return head + ("-dirty" if dirty else "")
 
 
+def short_commit(commit: str) -> str:
+    """A recorded commit as people read it: 12 hex digits, keeping a ``-dirty`` mark."""
+    return commit[:12] + ("-dirty" if commit.endswith("-dirty") else "")
+
+
 def repo_root() -> Path:
     """The git toplevel of the current directory, else the current directory."""
     try:

@@ -51,9 +51,27 @@ def test_the_models_table_takes_each_file_from_its_newest_ship(tmp_path: Path, m
     ship("", "2026-12-01", student_ckpt=0.84, teacher_ckpt=0.97, teacher_stored=0.96)
     ship("aa_", "2026-11-01", student_ckpt=0.50)  # sorts first, the oldest ship
     ship("student_", "2026-12-18", student_ckpt=0.97)
-    ship("zz_", "2026-12-20", student_ckpt=0.99)  # sorts last, the newest ship
+    ship("zz_", "2026-11-15", student_ckpt=0.99)  # sorts last, older than student_
     ship("hybrid_", "2026-12-10", hybrid_ckpt=0.90, hybrid_onnx=0.91)
     monkeypatch.setattr(RENDER, "RESULTS", tmp_path)
     accuracy = {name: result["map50"] for name, result in RENDER._shipped_accuracy().items()}
     # the newest ship of each file; within one, the shipped copy over its source and ONNX over both
-    assert accuracy == {"student.onnx": 0.99, "teacher.onnx": 0.96, "hybrid.onnx": 0.91}
+    assert accuracy == {"student.onnx": 0.97, "teacher.onnx": 0.96, "hybrid.onnx": 0.91}
+
+
+def test_the_train_speed_table_takes_its_epoch_from_the_record(tmp_path: Path, monkeypatch) -> None:
+    rows = [
+        {"run": "teacher", "seconds_per_step": 3.0, "minutes_per_epoch": 0.0},
+        {"run": "student (no KD)", "seconds_per_step": 1.0, "minutes_per_epoch": 0.0},
+        {"run": "student (KD)", "seconds_per_step": 2.5, "minutes_per_epoch": 0.0},
+    ]
+    record = {
+        "command": "python benchmarks/train_speed.py", "commit": "0" * 40, "date": "2026-12-21",
+        "machine": {"cpu": "a CPU", "cores": 2}, "batch_size": 16, "image_size": 160, "train_images": 800, "rows": rows,
+    }  # fmt: skip
+    (tmp_path / "train_speed.json").write_text(json.dumps(record))
+    monkeypatch.setattr(RENDER, "RESULTS", tmp_path)
+    table = RENDER.train_speed_table()
+    assert "batch 16, 160 px" in table and "(50 steps)" in table  # 800 images at batch 16
+    assert "| student (KD) | 2.50 | 2.1 | 2.50x |" in table  # 2.5 s x 50 steps; against its no-KD row
+    assert "| teacher | 3.00 | 2.5 |  |" in table

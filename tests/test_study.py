@@ -8,6 +8,9 @@ import yaml
 
 from edgenavmamba.ablate import check_run_folder, fit_arguments, load_study, run_overlay, selection_score
 from edgenavmamba.errors import EdgeNavError
+from edgenavmamba.weights import TEACHER_CKPT
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def write_study(path: Path, runs: list[dict], **top) -> Path:
@@ -108,6 +111,7 @@ def test_the_kd_study_pairs_each_distilled_student_with_the_shipped_teacher() ->
     distilled = [s for s in students if "model.init_args.teacher_checkpoint" in s.overrides]
     assert [s.name for s in students if s not in distilled] == ["paper_student_no_kd"]
     shipped_teacher = "edgenavmamba/weights/edgenavmamba_teacher.ckpt"  # teacher_edge_recipe's best, as shipped
+    assert (ROOT / shipped_teacher).resolve() == TEACHER_CKPT.resolve()
     for student in distilled:
         assert student.overrides["model.init_args.teacher_checkpoint"] == shipped_teacher
         assert student.overrides["model.init_args.lr"] == 2.0e-3

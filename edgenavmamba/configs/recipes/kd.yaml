@@ -3,13 +3,15 @@
 # (edgenavmamba_student_hybrid) distilled from it with that same recipe and budget, with both KD
 # terms and with each alone. The no-KD edge student at the same recipe, budget and seed is
 # recipes/leads.yaml's lead_lr_2e-3 (seed 0); its three seeds give the spread a KD gain must
-# beat. Last, the paper's student distilled the same way, the file that ships as
-# edgenavmamba_student. Rows are scored on the held-out test split.
-#   edgenav ablate --config recipes/kd.yaml --out benchmarks/results/kd.json --plot ''
-#   edgenav ablate --config recipes/kd.yaml --only teacher_edge_recipe --out benchmarks/results/kd.json --plot ''
+# beat. Last, the paper's student from labels and distilled the same way: the better of the two
+# on val ships as edgenavmamba_student. Rows are scored on the held-out test split.
 # The students distil from the shipped teacher file (teacher_edge_recipe's best checkpoint, stored
-# as float16 with the same val mAP), so they need no teacher run on the machine. Each run resumes
-# from runs/NAME/checkpoints/last.ckpt; a run with max_epochs done is skipped.
+# as float16 with the same val mAP), so they need no teacher run on the machine:
+#   edgenav ablate --config recipes/kd.yaml --out benchmarks/results/kd.json --plot '' \
+#     --only edge_student_kd edge_student_kd_logits edge_student_kd_features paper_student_no_kd paper_student_kd
+# The whole study, the two teachers first (about 4.5 h of them here):
+#   edgenav ablate --config recipes/kd.yaml --out benchmarks/results/kd.json --plot ''
+# Each run resumes from runs/NAME/checkpoints/last.ckpt; a run with max_epochs done is skipped.
 data: data/shapes
 max_epochs: 24
 split: test
@@ -30,7 +32,7 @@ runs:
     overrides: {model.init_args.lr: 2.0e-3}
   - name: edge_student_kd
     configs: [student.yaml, recipes/converging.yaml]
-    overrides: &distil_edge_student  # the edge student at its recipe, from the teacher above
+    overrides: &distil_edge_student  # the edge student at its recipe, from the shipped teacher
       model.init_args.model: edgenavmamba_student_hybrid
       model.init_args.lr: 2.0e-3
       model.init_args.teacher_checkpoint: edgenavmamba/weights/edgenavmamba_teacher.ckpt
