@@ -457,7 +457,10 @@ def run_study(
 
 def time_side_by_side(study: StudyConfig, rows: list[dict]) -> None:
     """Time every row's ONNX export again, one thread, round-robin in this one process, so that the
-    latencies in the table are comparable (runs measured at different times meet different noise)."""
+    latencies in the table are comparable (runs measured at different times meet different noise).
+
+    A kept row whose run folder is not on this machine (trained elsewhere) keeps the latency it was
+    timed with, and its ``latency_timing`` says so."""
     import numpy as np
 
     from edgenavmamba.export import INPUT_NAME, onnx_session
@@ -466,12 +469,18 @@ def time_side_by_side(study: StudyConfig, rows: list[dict]) -> None:
     image = np.random.default_rng(0).standard_normal((1, 3, study.image_size, study.image_size)).astype(np.float32)
     runners = {}
     for row in rows:
-        session = onnx_session(RUNS / row["name"] / "study" / f"{row['variant']}.onnx", threads=1)
+        onnx = RUNS / row["name"] / "study" / f"{row['variant']}.onnx"
+        if not onnx.is_file():
+            continue
+        session = onnx_session(onnx, threads=1)
         runners[row["name"]] = lambda session=session: session.run(None, {INPUT_NAME: image})
     stats = round_robin(runners, study.latency_repeats)
     for row in rows:
-        row["latency_ms_p50"], row["latency_ms_p90"] = stats[row["name"]]["p50_ms"], stats[row["name"]]["p90_ms"]
-        row["latency_timing"] = f"round-robin over {len(rows)} runs, {study.latency_repeats} rounds"
+        if row["name"] in stats:
+            row["latency_ms_p50"], row["latency_ms_p90"] = stats[row["name"]]["p50_ms"], stats[row["name"]]["p90_ms"]
+            row["latency_timing"] = f"round-robin over {len(stats)} runs, {study.latency_repeats} rounds"
+        elif "earlier run" not in row.get("latency_timing", ""):
+            row["latency_timing"] = f"an earlier run: {row.get('latency_timing', 'timed alone')}"
 
 
 def plot_accuracy_latency(rows: list[dict], out: Path) -> Path:

@@ -1,6 +1,7 @@
 """Study files: runs as overrides with seeds; the runner writes each run's names and folders."""
 
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 import torch
@@ -203,3 +204,27 @@ def test_a_runs_epochs_and_seconds_are_read_from_its_last_checkpoint(tmp_path: P
     for epoch in (4, 5):  # an epoch that did not beat best.ckpt still counts
         torch.save({"epoch": epoch, "callbacks": {"Timer": timer}}, tmp_path / "checkpoints/last.ckpt")
         assert training_record(tmp_path) == {"epochs": epoch + 1, "train_seconds": 36.0}
+
+
+def test_side_by_side_timing_keeps_the_latency_of_runs_trained_elsewhere(tmp_path, monkeypatch) -> None:
+    import onnx
+    from onnx import TensorProto, helper
+
+    from edgenavmamba.ablate import time_side_by_side
+    from edgenavmamba.export import INPUT_NAME
+
+    monkeypatch.chdir(tmp_path)  # runs/ here holds only the run trained on this machine
+    spec = helper.make_tensor_value_info(INPUT_NAME, TensorProto.FLOAT, [1, 3, 8, 8])
+    out = helper.make_tensor_value_info("y", TensorProto.FLOAT, [1, 3, 8, 8])
+    graph = helper.make_graph([helper.make_node("Identity", [INPUT_NAME], ["y"])], "g", [spec], [out])
+    (tmp_path / "runs" / "here" / "study").mkdir(parents=True)
+    onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)]), "runs/here/study/tiny.onnx")
+    rows = [
+        {"name": "here", "variant": "tiny"},
+        {"name": "elsewhere", "variant": "tiny", "latency_ms_p50": 12.5, "latency_ms_p90": 14.0,
+         "latency_timing": "round-robin over 5 runs, 50 rounds"},
+    ]  # fmt: skip
+    time_side_by_side(SimpleNamespace(image_size=8, latency_repeats=3), rows)
+    assert rows[0]["latency_ms_p50"] > 0 and rows[0]["latency_timing"] == "round-robin over 1 runs, 3 rounds"
+    assert (rows[1]["latency_ms_p50"], rows[1]["latency_ms_p90"]) == (12.5, 14.0)
+    assert rows[1]["latency_timing"] == "an earlier run: round-robin over 5 runs, 50 rounds"
