@@ -56,9 +56,9 @@ def run_config(checkpoint: Path) -> str | None:
     return json.loads(card.read_text()).get("training_config") if card.is_file() else None
 
 
-def _shipped_path(result: dict) -> dict:
-    """``result`` naming the shipped file, not its staging copy."""
-    return {**result, "weights": str(Path("edgenavmamba/weights") / Path(result["weights"]).name)}
+def _shipped_path(result: dict, file_name: str) -> dict:
+    """``result`` naming the shipped file, not its staging copy or the checkpoint it was made from."""
+    return {**result, "weights": str(Path("edgenavmamba/weights") / file_name)}
 
 
 def ship(args: argparse.Namespace) -> int:
@@ -112,15 +112,17 @@ def ship(args: argparse.Namespace) -> int:
     payload = {"benchmark": "shipped_weights", "data": args.data, "shipped": shipped, "tolerance": TOLERANCE,
                "within_tolerance": within}  # fmt: skip
     for key, check in checks.items():
-        payload[f"{key}_ckpt"] = check["ckpt"] if "stored" in check else _shipped_path(check["ckpt"])
+        name = SHIPPED_AS[key][0]
+        # A float32 checkpoint ships as a weights-only copy of the same tensors: its figures are the file's.
+        payload[f"{key}_ckpt"] = check["ckpt"] if "stored" in check else _shipped_path(check["ckpt"], f"{name}.ckpt")
         if "stored" in check:  # the shipped float16 file, against its float32 source above
-            payload[f"{key}_stored"] = _shipped_path(check["stored"])
+            payload[f"{key}_stored"] = _shipped_path(check["stored"], f"{name}.ckpt")
             payload[f"{key}_stored_dtype"] = check["stored_dtype"]
             payload[f"{key}_abs_difference"] = check["abs_difference"]
         if key in tests:
-            payload[f"{key}_test"] = _shipped_path(tests[key])
+            payload[f"{key}_test"] = _shipped_path(tests[key], f"{name}.ckpt")
         if "onnx" in check:
-            payload[f"{key}_onnx"] = _shipped_path(check["onnx"])
+            payload[f"{key}_onnx"] = _shipped_path(check["onnx"], f"{name}.onnx")
             payload[f"{key}_abs_difference"] = check["abs_difference"]
             print(f"{SHIPPED_AS[key][0]}: ONNX vs checkpoint, |d mAP@0.5| {check['abs_difference']['map50']:.4f}, "
                   f"|d mAP@0.5:0.95| {check['abs_difference']['map50_95']:.4f}")  # fmt: skip
