@@ -108,6 +108,14 @@ def test_the_edge_student_finds_the_boxes_of_unseen_images(small_set: Path) -> N
     assert max(abs(d) for d in drops) <= 0.02, drops
 
 
+def test_the_papers_student_finds_the_boxes_of_unseen_images(small_set: Path) -> None:
+    from edgenavmamba.evaluate import evaluate
+
+    result = evaluate(STUDENT_CKPT, small_set)  # val 0.965 / 0.884 on the 550 val images
+    assert result["images"] == 24
+    assert result["map50"] >= 0.85 and result["map50_95"] >= 0.6, result
+
+
 def test_the_one_box_policy_reaches_the_goal_on_fixed_seeds(tmp_path: Path, monkeypatch, capsys) -> None:
     monkeypatch.chdir(tmp_path)
     args = ["navigate", "--scenario", "one_box", "--episodes", "10", "--detector", "oracle", "--image-size", "48"]
