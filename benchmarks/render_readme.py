@@ -431,6 +431,12 @@ def kd_table() -> str | None:
     # The no-KD edge student at the same recipe and budget: the leads study's lr 2e-3 seeds.
     leads = (_load("recipe_leads") or {}).get("rows", [])
     seeds = [r for r in leads if re.fullmatch(r"lead_lr_2e-3(_seed\d+)?", r["name"])]
+    same_seed = next((r for r in seeds if r["name"] == "lead_lr_2e-3"), None)
+    if same_seed is not None:  # the distilled edge students' seed
+        minutes = "" if same_seed["train_seconds"] is None else f"{same_seed['train_seconds'] / 60:.0f}"
+        body.append([f"no KD, the same seed: `{same_seed['name']}`", f"`{same_seed['variant']}`", "none",
+                     f"{same_seed['map50']:.3f}", f"{same_seed['map50_95']:.3f}", _recall(same_seed, "0-16px"),
+                     _recall(same_seed, "16-32px"), str(same_seed["epochs"]), minutes])  # fmt: skip
     if len(seeds) > 1:
         spread = [_mean_std([r[k] for r in seeds]) for k in ("map50", "map50_95")]
         body.append([f"no KD: `lead_lr_2e-3`, mean ± std of {len(seeds)} seeds", f"`{seeds[0]['variant']}`", "none",
@@ -439,6 +445,8 @@ def kd_table() -> str | None:
     header += ["recall 0-16 px", "recall 16-32 px", "epochs", "train min"]
     missing = record.get("not_trained") or []
     note = f"\nNot trained yet: {', '.join(f'`{m}`' for m in missing)}.\n" if missing else ""
+    if seeds:
+        note += "\nThe no-KD edge-student rows come from the leads study, `benchmarks/results/recipe_leads.json`.\n"
     return _table(header, body) + note + _provenance(record)
 
 
