@@ -18,7 +18,7 @@ split: test
 navigate: false
 latency_repeats: 50
 runs:
-  # The converging overlay's lr 1e-3 for 12 epochs: about 6.5 min an epoch alone on a 2-core AMD
+  # The converging overlay's lr 1e-3 for 12 epochs: about 7 min an epoch alone on a 2-core AMD
   # EPYC. It stops short of the edge student (val mAP@0.5:0.95 0.86 against 0.89), so the teacher
   # below trains with the student's whole recipe.
   - name: teacher_converging
