@@ -414,6 +414,13 @@ def _recipes_rows(record: dict | None, base: dict[str, Any], base_name: str) -> 
 KD_TERMS = (("KL", "model.init_args.lambda_kd"), ("features", "model.init_args.lambda_feat"))
 
 
+def _kd_row(row: dict, label: str, terms: str) -> list[str]:
+    """One line of the KD table: a study row's test figures, recall by box side and fitting minutes."""
+    minutes = "" if row["train_seconds"] is None else f"{row['train_seconds'] / 60:.0f}"
+    return [label, f"`{row['variant']}`", terms, f"{row['map50']:.3f}", f"{row['map50_95']:.3f}",
+            _recall(row, "0-16px"), _recall(row, "16-32px"), str(row["epochs"]), minutes]  # fmt: skip
+
+
 def kd_table() -> str | None:
     """KD at convergence (``recipes/kd.yaml``): the teachers and each distilled student on test,
     over the no-KD edge student's seeds at the same recipe and budget (``recipe_leads``)."""
@@ -425,18 +432,13 @@ def kd_table() -> str | None:
         overrides = r.get("overrides") or {}
         distilled = "model.init_args.teacher_checkpoint" in overrides
         terms = " + ".join(term for term, key in KD_TERMS if overrides.get(key) != 0.0) if distilled else "none"
-        minutes = "" if r["train_seconds"] is None else f"{r['train_seconds'] / 60:.0f}"
-        body.append([r["name"], f"`{r['variant']}`", terms, f"{r['map50']:.3f}", f"{r['map50_95']:.3f}",
-                     _recall(r, "0-16px"), _recall(r, "16-32px"), str(r["epochs"]), minutes])  # fmt: skip
+        body.append(_kd_row(r, r["name"], terms))
     # The no-KD edge student at the same recipe and budget: the leads study's lr 2e-3 seeds.
     leads = (_load("recipe_leads") or {}).get("rows", [])
     seeds = [r for r in leads if re.fullmatch(r"lead_lr_2e-3(_seed\d+)?", r["name"])]
     same_seed = next((r for r in seeds if r["name"] == "lead_lr_2e-3"), None)
     if same_seed is not None:  # the distilled edge students' seed
-        minutes = "" if same_seed["train_seconds"] is None else f"{same_seed['train_seconds'] / 60:.0f}"
-        body.append([f"no KD, the same seed: `{same_seed['name']}`", f"`{same_seed['variant']}`", "none",
-                     f"{same_seed['map50']:.3f}", f"{same_seed['map50_95']:.3f}", _recall(same_seed, "0-16px"),
-                     _recall(same_seed, "16-32px"), str(same_seed["epochs"]), minutes])  # fmt: skip
+        body.append(_kd_row(same_seed, f"no KD, the same seed: `{same_seed['name']}`", "none"))
     if len(seeds) > 1:
         spread = [_mean_std([r[k] for r in seeds]) for k in ("map50", "map50_95")]
         body.append([f"no KD: `lead_lr_2e-3`, mean ± std of {len(seeds)} seeds", f"`{seeds[0]['variant']}`", "none",
