@@ -19,6 +19,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from edgenavmamba.ablate import load_study
+from edgenavmamba.errors import EdgeNavError
 from edgenavmamba.measure import short_commit
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -47,6 +49,19 @@ def _provenance(record: dict) -> str:
         f"\n_From `{record['command']}` at commit `{commit}` on {record['date'][:10]}, "
         f"{machine['cpu']} ({machine['cores']} cores)._\n"
     )
+
+
+def _not_trained_note(record: dict, quote: bool = True) -> str:
+    """The study's runs without a row: from its file as it stands, so runs added after the record count."""
+    names = {row["name"] for row in record["rows"]}
+    try:
+        study, _ = load_study(ROOT / record["study"])
+        missing = [r.name for r in study.runs if r.name not in names]
+    except (KeyError, EdgeNavError):  # an older record, or a study file since removed
+        missing = record.get("not_trained") or []
+    if not missing:
+        return ""
+    return f"\nNot trained yet: {', '.join(f'`{m}`' if quote else m for m in missing)}.\n"
 
 
 def _table(header: list[str], rows: list[list[str]]) -> str:
@@ -406,9 +421,7 @@ def _recipes_rows(record: dict | None, base: dict[str, Any], base_name: str) -> 
     body += _seed_spreads(record["rows"], columns=10, first_metric=2)
     header = ["run", "what changes", f"{record['rows'][0].get('split', 'val')} mAP@0.5", "mAP@0.5:0.95"]
     header += ["recall 0-16 px", "recall 16-32 px", "params", "ONNX ms (1 thread)", "epochs", "train min"]
-    missing = record.get("not_trained") or []
-    note = f"\nNot trained yet: {', '.join(f'`{m}`' for m in missing)}.\n" if missing else ""
-    return _table(header, body) + note + _provenance(record)
+    return _table(header, body) + _not_trained_note(record) + _provenance(record)
 
 
 KD_TERMS = (("KL", "model.init_args.lambda_kd"), ("features", "model.init_args.lambda_feat"))
@@ -445,8 +458,7 @@ def kd_table() -> str | None:
                      *spread, "", "", str(seeds[0]["epochs"]), ""])  # fmt: skip
     header = ["run", "detector", "KD terms", f"{record['rows'][0].get('split', 'val')} mAP@0.5", "mAP@0.5:0.95"]
     header += ["recall 0-16 px", "recall 16-32 px", "epochs", "train min"]
-    missing = record.get("not_trained") or []
-    note = f"\nNot trained yet: {', '.join(f'`{m}`' for m in missing)}.\n" if missing else ""
+    note = _not_trained_note(record)
     if seeds:
         note += "\nThe no-KD edge-student rows come from the leads study, `benchmarks/results/recipe_leads.json`.\n"
     return _table(header, body) + note + _provenance(record)
@@ -492,10 +504,7 @@ def ablations_table() -> str | None:
         )
     header = ["run", "params", "GMACs (no scan / with scan)", "ONNX ms, 1 thread, p50", "mAP@0.5", "mAP@0.5:0.95"]
     header += [f"{record['navigation']['scenario'].replace('_', ' ')} success (episodes)", "epochs"]
-    text = _table(header, body)
-    if record.get("not_trained"):
-        text += f"\nNot trained yet: {', '.join(record['not_trained'])}.\n"
-    return text + _provenance(record)
+    return _table(header, body) + _not_trained_note(record, quote=False) + _provenance(record)
 
 
 def _shipped_table(name: str, prefix: str, shipped_as: str) -> Callable[[], str | None]:

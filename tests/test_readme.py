@@ -75,3 +75,14 @@ def test_the_train_speed_table_takes_its_epoch_from_the_record(tmp_path: Path, m
     assert "batch 16, 160 px" in table and "(50 steps)" in table  # 800 images at batch 16
     assert "| student (KD) | 2.50 | 2.1 | 2.50x |" in table  # 2.5 s x 50 steps; against its no-KD row
     assert "| teacher | 3.00 | 2.5 |  |" in table
+
+
+def test_not_trained_follows_the_study_file(tmp_path: Path) -> None:
+    study = tmp_path / "study.yaml"
+    study.write_text("runs:\n  - {name: a, configs: [x.yaml]}\n  - {name: b, configs: [x.yaml], seeds: [0, 1]}\n")
+    record = {"study": str(study), "rows": [{"name": "a"}], "not_trained": []}  # written before b was added
+    assert RENDER._not_trained_note(record) == "\nNot trained yet: `b`, `b_seed1`.\n"
+    record["rows"] += [{"name": "b"}, {"name": "b_seed1"}]
+    assert RENDER._not_trained_note(record) == ""
+    gone = {"study": str(tmp_path / "removed.yaml"), "rows": [], "not_trained": ["c"]}
+    assert RENDER._not_trained_note(gone, quote=False) == "\nNot trained yet: c.\n"
