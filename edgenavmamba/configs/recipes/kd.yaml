@@ -25,7 +25,7 @@ runs:
     configs: [teacher.yaml, recipes/converging.yaml]
     max_epochs: 12
   # lr 2e-3, 24 epochs: 189 min here, test 0.980 / 0.905; it ships as edgenavmamba_teacher. A KD
-  # epoch of the edge student takes about 5 min on a quiet 2-core AMD EPYC, 1.6x a no-KD one: the
+  # epoch of the edge student takes about 6 min on a 2-core AMD EPYC, 2.1x a no-KD one: the
   # teacher's forward pass costs more than the student's whole training step.
   - name: teacher_edge_recipe
     configs: [teacher.yaml, recipes/converging.yaml]
