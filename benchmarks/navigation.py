@@ -9,14 +9,21 @@ folder a policy came from (default ``runs/nav/SCENARIO``), for its training curv
 time. Writes benchmarks/results/navigation.json, docs/success_rate.png (success against timesteps,
 like the paper's Fig. 8), docs/three_boxes.gif (a successful three-box episode with the first
 detector's boxes) and docs/three_boxes_blocked.gif (one whose goal was blocked at the start).
+
+``--earlier FILE`` takes the training columns from an earlier record of the same policy (same
+scenario and timesteps) when its run folder is not on this machine, and then keeps
+docs/success_rate.png as it is.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import sys
 import time
 from pathlib import Path
 
+from edgenavmamba.errors import EdgeNavError
 from edgenavmamba.measure import git_commit, repo_relative, write_results
 from edgenavmamba.navigation.logs import plot_success_curves, ppo_wall_seconds, training_curve
 from edgenavmamba.navigation.rollout import EpisodeSetup, run_episodes_parallel, write_episode_gif
@@ -25,6 +32,27 @@ from edgenavmamba.weights import policy_zip
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"
+TRAINING_COLUMNS = ("timesteps", "training_success_last_100", "ppo_wall_s")
+
+
+def earlier_training_columns(path: Path) -> dict[tuple[str, int], dict]:
+    """``(scenario, timesteps)`` -> the training columns of an earlier navigation record, with where
+    they came from; a one-line error if the file is not such a record."""
+    try:
+        record = json.loads(path.read_text())
+        source = {"file": repo_relative(str(path)), "commit": record["commit"], "date": record["date"]}
+        found = {}
+        for row in record["rows"]:
+            if row.get("ppo_wall_s") and row.get("training_success_last_100") is not None:
+                found[(row["scenario"], int(row["timesteps"]))] = {
+                    **{key: row[key] for key in TRAINING_COLUMNS},
+                    "run": row["run"],
+                    "training_columns_from": row.get("training_columns_from", source),
+                }
+        return found
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        message = f"{path}: not a navigation record ({error}); pass a benchmarks/results/navigation.json"
+        raise EdgeNavError(message) from None
 
 
 def main() -> None:
@@ -40,8 +68,13 @@ def main() -> None:
     parser.add_argument("--actions", choices=["argmax", "sampled", "both"], default="argmax")
     parser.add_argument("--sampled-only-for", nargs="+", default=None, help="detectors that also get sampled rows")
     parser.add_argument("--video", type=Path, default=ROOT / "docs" / "three_boxes.gif")
+    parser.add_argument("--earlier", type=Path, default=None, help="a navigation record, for runs not on this machine")
     parser.add_argument("--out", type=Path, default=RESULTS / "navigation.json")
     args = parser.parse_args()
+    try:
+        earlier = earlier_training_columns(args.earlier) if args.earlier else {}
+    except EdgeNavError as error:
+        sys.exit(f"error: {error}")
     commit = git_commit()  # before the plot and the GIFs land in docs/
     rows, curves = [], {}
     runs, policies = dict(item.split("=", 1) for item in args.run), dict(item.split("=", 1) for item in args.policy)
@@ -51,7 +84,16 @@ def main() -> None:
         policy = load_policy(zip_path)
         # The paper's metric and the wall time at the policy's own timesteps (a checkpoint may be shipped).
         curve = training_curve(run, until=policy.num_timesteps)
-        curves[run.name] = training_curve(run)  # one curve per run, however many scenarios it plays
+        training = {
+            "run": repo_relative(str(run)),
+            "timesteps": policy.num_timesteps,
+            "training_success_last_100": curve[-1][1] if curve else None,
+            "ppo_wall_s": ppo_wall_seconds(run, until=policy.num_timesteps) if curve else None,
+        }
+        if curve:
+            curves[run.name] = training_curve(run)  # one curve per run, however many scenarios it plays
+        elif (scenario, policy.num_timesteps) in earlier:
+            training = earlier[(scenario, policy.num_timesteps)]
         for detector in args.detectors:
             modes = {"argmax": (False,), "sampled": (True,), "both": (False, True)}[args.actions]
             if args.sampled_only_for is not None and detector not in args.sampled_only_for:
@@ -75,12 +117,9 @@ def main() -> None:
                     {
                         "scenario": scenario,
                         "policy": repo_relative(str(zip_path)),
-                        "run": repo_relative(str(run)),
                         "detector": detector,
                         "actions": "sampled" if sampled else "argmax",
-                        "timesteps": policy.num_timesteps,
-                        "training_success_last_100": curve[-1][1] if curve else None,
-                        "ppo_wall_s": ppo_wall_seconds(run, until=policy.num_timesteps),
+                        **training,
                         "eval_workers": args.workers,
                         "eval_wall_s": wall,
                         **result,
@@ -88,7 +127,10 @@ def main() -> None:
                 )
                 mode = "sampled" if sampled else "argmax"
                 print(f"{scenario} / {detector} / {mode}: {result['success_rate']:.1%} over {args.episodes} episodes")
-    plot_success_curves(curves, ROOT / "docs" / "success_rate.png")
+    if curves and not any("training_columns_from" in row for row in rows):
+        plot_success_curves(curves, ROOT / "docs" / "success_rate.png")
+    else:
+        print("docs/success_rate.png kept: the training logs of its runs are not on this machine")
     write_results(args.out, {"benchmark": "navigation", "rows": rows}, commit=commit)
     print(f"wrote {args.out}")
 

@@ -276,7 +276,21 @@ def navigation_table() -> str | None:
         "mean steps",
         "outcomes",
     ]
-    return _table(header, rows) + _provenance(record)
+    return _table(header, rows) + _provenance(record) + _earlier_training_note(record)
+
+
+def _earlier_training_note(record: dict) -> str:
+    """Where the training columns came from, when a navigation record took them from an earlier one."""
+    sources = {
+        (s["file"], short_commit(s["commit"]), s["date"][:10])
+        for s in (row.get("training_columns_from") for row in record["rows"])
+        if s
+    }
+    return "".join(
+        f"_The training columns are those of `{file}` at commit `{commit}` ({date}): the PPO run's logs "
+        "were not on the machine that played the episodes._\n"
+        for file, commit, date in sorted(sources)
+    )
 
 
 def _layout_success(row: dict, layout: str) -> str:
