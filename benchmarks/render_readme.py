@@ -287,7 +287,7 @@ def _earlier_training_note(record: dict) -> str:
         if s
     }
     return "".join(
-        f"_The training columns are those of `{file}` at commit `{commit}` ({date}): the PPO run's logs "
+        f"\n_The training columns are those of `{file}` at commit `{commit}` ({date}): the PPO run's logs "
         "were not on the machine that played the episodes._\n"
         for file, commit, date in sorted(sources)
     )
