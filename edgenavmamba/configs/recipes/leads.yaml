@@ -23,6 +23,10 @@ runs:
   - name: lead_no_ssm  # the design card's ablation: no SSM branch, every block conv-only
     configs: [edge_student.yaml]
     overrides: {model.init_args.lr: 2.0e-3, model.init_args.model_kwargs: {use_ssm: false}}
+  - name: lead_no_ssm  # its spread at seeds 1 and 2: does the SSM branch pay at convergence?
+    configs: [edge_student.yaml]
+    overrides: {model.init_args.lr: 2.0e-3, model.init_args.model_kwargs: {use_ssm: false}}
+    seeds: [1, 2]  # lead_no_ssm_seed1, lead_no_ssm_seed2
   - name: lead_anchor_shift  # each head cell may move its anchor point by up to a cell (DetectionHead)
     configs: [edge_student.yaml]
     overrides: {model.init_args.lr: 2.0e-3, model.init_args.model_kwargs: {head_anchor_shift: true}}
