@@ -51,6 +51,29 @@ def _provenance(record: dict) -> str:
     )
 
 
+def _study_provenance(record: dict) -> str:
+    """A study table's provenance: the file's (its last ``edgenav ablate``, which also timed every
+    row's latency side by side) and, for rows trained and measured by earlier invocations, their
+    commits and dates (each row's full command is in its ``provenance``)."""
+    here = record["machine"]
+    earlier: dict[str, list[str]] = {}
+    for row in record["rows"]:
+        source = row.get("provenance")
+        if not source or (source["commit"], source["command"]) == (record["commit"], record["command"]):
+            continue
+        machine = source["machine"]
+        where = "" if machine["cpu"] == here["cpu"] else f", {machine['cpu']} ({machine['cores']} cores)"
+        earlier.setdefault(f"`{short_commit(source['commit'])}` ({source['date'][:10]}{where})", []).append(row["name"])
+    if not earlier:
+        return _provenance(record)
+    made = "; ".join(f"{', '.join(f'`{name}`' for name in names)} at {when}" for when, names in earlier.items())
+    return (
+        _provenance(record).rstrip("._\n")
+        + "; it timed every row's latency._\n"
+        + f"\n_Rows from earlier runs of the study (the command is in each row's `provenance`): {made}._\n"
+    )
+
+
 def _not_trained_note(record: dict, quote: bool = True) -> str:
     """The study's runs without a row: from its file as it stands, so runs added after the record count."""
     names = {row["name"] for row in record["rows"]}
@@ -435,7 +458,7 @@ def _recipes_rows(record: dict | None, base: dict[str, Any], base_name: str) -> 
     body += _seed_spreads(record["rows"], columns=10, first_metric=2)
     header = ["run", "what changes", f"{record['rows'][0].get('split', 'val')} mAP@0.5", "mAP@0.5:0.95"]
     header += ["recall 0-16 px", "recall 16-32 px", "params", "ONNX ms (1 thread)", "epochs", "train min"]
-    return _table(header, body) + _not_trained_note(record) + _provenance(record)
+    return _table(header, body) + _not_trained_note(record) + _study_provenance(record)
 
 
 KD_TERMS = (("KL", "model.init_args.lambda_kd"), ("features", "model.init_args.lambda_feat"))
@@ -475,7 +498,7 @@ def kd_table() -> str | None:
     note = _not_trained_note(record)
     if seeds:
         note += "\nThe no-KD edge-student rows come from the leads study, `benchmarks/results/recipe_leads.json`.\n"
-    return _table(header, body) + note + _provenance(record)
+    return _table(header, body) + note + _study_provenance(record)
 
 
 def train_speed_table() -> str | None:
@@ -518,7 +541,7 @@ def ablations_table() -> str | None:
         )
     header = ["run", "params", "GMACs (no scan / with scan)", "ONNX ms, 1 thread, p50", "mAP@0.5", "mAP@0.5:0.95"]
     header += [f"{record['navigation']['scenario'].replace('_', ' ')} success (episodes)", "epochs"]
-    return _table(header, body) + _not_trained_note(record, quote=False) + _provenance(record)
+    return _table(header, body) + _not_trained_note(record, quote=False) + _study_provenance(record)
 
 
 def _shipped_table(name: str, prefix: str, shipped_as: str) -> Callable[[], str | None]:

@@ -11,7 +11,10 @@ every finished run the same way:
 * goal-navigation success with that detector in the loop: the same policy, the same episode seeds.
 
 Measurements are cached beside each run (``study_result.json``, keyed by the checkpoint), so a
-re-run only measures what changed. The table goes to ``runs/ablate/ablations.json`` (the project's
+re-run only measures what changed. Each row keeps the provenance (command, commit, date, machine)
+of the invocation that trained and measured it, so a table grown run by run over several sessions
+says where each row came from; the file's own provenance is that of its last invocation, which
+also timed every row's latency. The table goes to ``runs/ablate/ablations.json`` (the project's
 ``benchmarks/results/ablations.json`` only when ``--out`` names it).
 """
 
@@ -290,8 +293,11 @@ def training_record(folder: Path) -> dict:
     return {"epochs": epochs_done(folder / "checkpoints" / "last.ckpt"), "train_seconds": training_time(folder)}
 
 
-def measure_run(study: StudyConfig, run: StudyRun) -> dict:
-    """Every figure of one finished run (cached in ``runs/NAME/study_result.json``)."""
+def measure_run(study: StudyConfig, run: StudyRun, made_by: dict | None = None) -> dict:
+    """Every figure of one finished run (cached in ``runs/NAME/study_result.json``).
+
+    A row measured now records ``made_by`` (this invocation's provenance) as its ``provenance``;
+    a cached row keeps the provenance it was measured with."""
     from edgenavmamba.evaluate import evaluate
     from edgenavmamba.measure import write_json_atomic
     from edgenavmamba.models.profile import profile_model
@@ -354,8 +360,30 @@ def measure_run(study: StudyConfig, run: StudyRun) -> dict:
         **training_record(folder),
         "navigation": navigation_success(study.navigation, onnx_path, image_size) if study.navigate else None,
     }
+    if made_by is not None:
+        row["provenance"] = made_by
     write_json_atomic(cache, {"key": key, "navigation_key": nav_key, "row": row})
     return row
+
+
+PROVENANCE_KEYS = ("command", "commit", "date", "machine")
+
+
+def _same_measurement(a: dict, b: dict) -> bool:
+    return all(a.get(k) == b.get(k) for k in ("map50", "map50_95", "best_epoch", "selected_on"))
+
+
+def with_provenance(row: dict, earlier: dict, made_by: dict) -> dict:
+    """``row`` with a ``provenance``: its own, else that of the same measurement in the ``earlier``
+    table (its row's, else the table's, for rows written before rows had their own), else
+    ``made_by``."""
+    if row.get("provenance"):
+        return row
+    before = {r.get("name"): r for r in earlier.get("rows", []) if isinstance(r, dict)}.get(row["name"])
+    source = made_by
+    if before is not None and _same_measurement(before, row):
+        source = before.get("provenance") or {k: earlier[k] for k in PROVENANCE_KEYS if k in earlier} or made_by
+    return {**row, "provenance": source}
 
 
 def selection_score(checkpoint: dict) -> dict | None:
@@ -405,9 +433,17 @@ def run_study(
 
     With ``only``, the other runs' rows of an existing table at ``out`` are kept.
     """
-    from edgenavmamba.measure import git_commit, repo_relative, write_results
+    import datetime as dt
+
+    from edgenavmamba.measure import git_commit, machine_info, recorded_command, repo_relative, write_results
 
     commit = git_commit()  # the code the runs trained with, before hours of other commits land
+    made_by = {
+        "command": recorded_command(),
+        "commit": commit,
+        "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+        "machine": machine_info(),
+    }
     study, path = load_study(config)
     out = Path(str(out).format(study=path.stem))  # each study its own files by default
     plot = Path(str(plot).format(study=path.stem)) if plot else None
@@ -425,17 +461,16 @@ def run_study(
     if train:  # all training first: measuring never holds up the next fit
         for run in runs:
             train_run(study, run)
+    earlier = _earlier_table(Path(out))
     rows = {}
     if only:  # keep the other runs' rows of an earlier table
-        try:
-            rows = {r["name"]: r for r in json.loads(Path(out).read_text())["rows"]}
-        except (OSError, ValueError, KeyError, TypeError):
-            rows = {}
+        rows = {r["name"]: r for r in earlier.get("rows", []) if isinstance(r, dict) and "name" in r}
     for run in runs:
         if (run_dir(study, run) / "checkpoints" / "best.ckpt").is_file():
             print(f"[{run.name}] measuring", flush=True)
-            rows[run.name] = measure_run(study, run)
-    rows = [rows[r.name] for r in study.runs if r.name in rows]  # in the study's order
+            rows[run.name] = measure_run(study, run, made_by)
+    # In the study's order, each with where it came from.
+    rows = [with_provenance(rows[r.name], earlier, made_by) for r in study.runs if r.name in rows]
     time_side_by_side(study, rows)
     payload = {
         "benchmark": "study",
@@ -453,6 +488,15 @@ def run_study(
     if plot and rows:
         plot_accuracy_latency(rows, Path(plot))
     return written
+
+
+def _earlier_table(path: Path) -> dict:
+    """The table a run writes over, or ``{}`` when there is none (or it cannot be read)."""
+    try:
+        table = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return table if isinstance(table, dict) and isinstance(table.get("rows"), list) else {}
 
 
 def time_side_by_side(study: StudyConfig, rows: list[dict]) -> None:

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from edgenavmamba.ablate import load_study
+from edgenavmamba.ablate import load_study, with_provenance
 from edgenavmamba.cli import main
 from edgenavmamba.data.generate import GenerateConfig, generate_dataset
 
@@ -56,6 +56,7 @@ def test_a_tiny_study_trains_measures_and_resumes(tmp_path: Path, monkeypatch) -
         assert row["navigation"]["episodes"] == 1 and row["train_seconds"] > 0
     assert (tmp_path / "plot.png").read_bytes()[:4] == b"\x89PNG"
     assert {"command", "commit", "date", "machine"} <= set(record)
+    assert all(row["provenance"]["commit"] == record["commit"] for row in record["rows"])
     # A second run trains nothing (every run has its epochs) and reads the cached measurements.
     best = tmp_path / "runs/teacher/checkpoints/best.ckpt"
     stamp = best.stat().st_mtime
@@ -125,3 +126,20 @@ def test_a_run_without_configs_is_refused(tmp_path: Path, capsys) -> None:
     bad.write_text("runs: [{name: a}]\n")
     assert main(["ablate", "--config", str(bad)]) == 2
     assert "each run needs a name and a list of configs" in capsys.readouterr().err
+
+
+def test_a_row_keeps_the_provenance_of_the_measurement_it_came_from() -> None:
+    now = {"command": "edgenav ablate --only b", "commit": "new", "date": "2026-12-22", "machine": {}}
+    old_table = {"command": "edgenav ablate", "commit": "old", "date": "2026-12-01", "machine": {}}
+    kept = {"name": "a", "map50": 0.9, "map50_95": 0.6, "best_epoch": 3, "selected_on": None}
+    earlier = {**old_table, "rows": [kept, {**kept, "name": "b"}]}
+    # A row from before rows carried their own provenance: the table it was in made it.
+    assert with_provenance(kept, earlier, now)["provenance"] == old_table
+    # Its own provenance, when it has one, stays.
+    own = {**kept, "provenance": {"commit": "older"}}
+    assert with_provenance(own, {**earlier, "rows": [own]}, now)["provenance"] == {"commit": "older"}
+    # A new measurement of a row the earlier table had: this invocation made it.
+    remeasured = {**kept, "name": "b", "map50": 0.95}
+    assert with_provenance(remeasured, earlier, now)["provenance"] == now
+    assert with_provenance({**kept, "name": "c"}, earlier, now)["provenance"] == now
+    assert with_provenance(kept, {}, now)["provenance"] == now

@@ -86,3 +86,16 @@ def test_not_trained_follows_the_study_file(tmp_path: Path) -> None:
     assert RENDER._not_trained_note(record) == ""
     gone = {"study": str(tmp_path / "removed.yaml"), "rows": [], "not_trained": ["c"]}
     assert RENDER._not_trained_note(gone, quote=False) == "\nNot trained yet: c.\n"
+
+
+def test_a_study_table_names_the_runs_that_made_its_earlier_rows() -> None:
+    machine = {"cpu": "AMD EPYC", "cores": 2}
+    last = {"command": "edgenav ablate --only b", "commit": "b" * 40, "date": "2026-12-22T00:00:00", "machine": machine}
+    older = {**last, "command": "edgenav ablate --only a", "commit": "a" * 40 + "-dirty", "date": "2026-12-13T00:00:00"}
+    record = {**last, "rows": [{"name": "a", "provenance": older}, {"name": "b", "provenance": last}]}
+    text = RENDER._study_provenance(record)
+    assert "timed every row's latency" in text
+    assert "`a` at `aaaaaaaaaaaa-dirty` (2026-12-13)" in text and "`b` at" not in text
+    # Rows all made by the file's own run: the plain footer.
+    record["rows"] = record["rows"][1:]
+    assert RENDER._study_provenance(record) == RENDER._provenance(record)
