@@ -67,9 +67,18 @@ def _study_provenance(record: dict) -> str:
     if not earlier:
         return _provenance(record)
     made = "; ".join(f"{', '.join(f'`{name}`' for name in names)} at {when}" for when, names in earlier.items())
+    timed = [r["name"] for r in record["rows"] if not r.get("latency_timing", "").startswith("an earlier run")]
+    if len(timed) == len(record["rows"]):
+        latency = "it timed every row's latency side by side"
+    elif timed:
+        names = ", ".join(f"`{n}`" for n in timed)
+        together = " side by side" if len(timed) > 1 else ""
+        latency = f"it timed the latency of {names}{together}; the other rows keep an earlier run's"
+    else:
+        latency = "every row keeps the latency an earlier run timed"
     return (
         _provenance(record).rstrip("._\n")
-        + "; it timed every row's latency._\n"
+        + f"; {latency}._\n"
         + f"\n_Rows from earlier runs of the study (the command is in each row's `provenance`): {made}._\n"
     )
 
