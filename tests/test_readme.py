@@ -96,9 +96,7 @@ def test_a_study_table_names_the_runs_that_made_its_earlier_rows() -> None:
     text = RENDER._study_provenance(record)
     assert "timed every row's latency side by side" in text
     record["rows"][0]["latency_timing"] = "an earlier run: round-robin over 2 runs, 50 rounds"
-    assert "timed the latency of `b` side by side; the other rows keep an earlier run's" in RENDER._study_provenance(
-        record
-    )
+    assert "timed the latency of `b`; the other rows keep an earlier run's" in RENDER._study_provenance(record)
     assert "`a` at `aaaaaaaaaaaa-dirty` (2026-12-13)" in text and "`b` at" not in text
     # Rows all made by the file's own run: the plain footer.
     record["rows"] = record["rows"][1:]
