@@ -71,6 +71,11 @@ def test_evaluate_refuses_another_output_layout(foreign, capsys) -> None:
 def test_the_edge_detector_refuses_another_output_layout(foreign) -> None:
     with pytest.raises(InputShapeError, match="stride-8 grid"):
         OnnxDetector(foreign.yolo)
+    from edgenavmamba.edge.detector import check_output_layout
+
+    check_output_layout("s4.onnx", [1, 56 * 56, 8], (224, 224), 3)  # a stride-4 head's grid
+    with pytest.raises(InputShapeError, match=r"s4\.onnx.*3136 cells at stride 4"):
+        check_output_layout("s4.onnx", [1, 56 * 56 + 1, 8], (224, 224), 3)
 
 
 @pytest.mark.filterwarnings("ignore:.*no model card")

@@ -195,6 +195,31 @@ def test_the_anchor_shift_starts_as_the_plain_head_and_draws_a_sliver_no_cell_ce
     assert ious[True] > 0.95 and ious[False] < 0.7
 
 
+def test_a_stride_4_head_draws_the_sliver_the_stride_8_cells_cannot() -> None:
+    torch.manual_seed(0)
+    coarse = create_detector("edgenavmamba_tiny").eval()
+    fine = create_detector("edgenavmamba_tiny", head_stride=4).eval()
+    assert fine(torch.randn(1, 3, 64, 64)).shape == (1, 16 * 16, 4 + 1 + 3)
+    with pytest.raises(ValueError, match="head stride must be one of"):
+        create_detector("edgenavmamba_tiny", head_stride=2)
+    # A sliver 2 px wide, as the frame cuts a box: it holds the stride-4 centre at x = 14 (cell 3
+    # of its row) but no stride-8 centre (12, 20), whose cells draw at best [12, 15] (IoU 0.67).
+    sliver = torch.tensor([[13.0, 0.0, 15.0, 40.0]]) / 64
+    ious = {}
+    for head, cell in ((coarse.head, 2 * 8 + 1), (fine.head, 4 * 16 + 3)):
+        side = 64 // head.stride
+        raw = torch.zeros(1, head.predict.out_channels, side, side, requires_grad=True)
+        optimizer = torch.optim.Adam([raw], lr=0.05)
+        for _ in range(400):
+            box = head.decode(raw, (64, 64))[0, cell, :4]
+            loss = (box - sliver[0]).abs().sum()
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+        ious[head.stride] = box_iou(box.detach()[None], sliver).item()
+    assert ious[4] > 0.95 and ious[8] < 0.7
+
+
 def test_the_hybrid_variant_loads_the_shipped_edge_student() -> None:
     from edgenavmamba.training.module import load_checkpoint_file
     from edgenavmamba.weights import HYBRID_STUDENT_CKPT

@@ -65,6 +65,20 @@ def test_tiny_model_overfits_a_tiny_batch_of_real_images(shapes: Path) -> None:
     assert np.mean(losses[-5:]) < 0.4 * np.mean(losses[:5]), losses[::10]
 
 
+def test_a_stride_4_head_trains_on_its_own_grid(shapes: Path) -> None:
+    torch.manual_seed(0)
+    images, targets = batch_of(shapes)
+    module = DetectorModule(model="edgenavmamba_tiny", model_kwargs={"head_stride": 4})
+    predictions = module.model(images)
+    side = images.shape[-1] // 4
+    assert predictions.shape[1] == side * side  # a cell per stride-4 cell
+    losses = module.detection_loss(predictions, targets, images)
+    losses["loss"].backward()
+    assert losses["box"] > 0 and all(p.grad is not None for p in module.model.head.fine_fuse.parameters())
+    with pytest.raises(ValueError, match="no stride-8 or stride-4 grid"):
+        DetectionLoss()(torch.zeros(1, 50, 8), [targets[0]], (64, 64))
+
+
 def test_every_box_gets_a_cell_and_cells_take_the_smallest_box() -> None:
     centres = cell_centres(torch.zeros(1, 64, 8), (64, 64))
     cell = torch.tensor([1 / 8, 1 / 8])
@@ -134,6 +148,12 @@ def test_teacher_with_other_classes_is_refused(tmp_path: Path) -> None:
     path = save_checkpoint(other, tmp_path / "other.ckpt")
     with pytest.raises(CheckpointError, match="teacher classes"):
         DistillationModule(teacher_checkpoint=str(path), model="edgenavmamba_tiny")
+
+
+def test_a_teacher_on_another_grid_is_refused(tmp_path: Path) -> None:
+    path = save_checkpoint(DetectorModule(model="edgenavmamba_tiny"), tmp_path / "teacher.ckpt")
+    with pytest.raises(CheckpointError, match="stride-8 grid, the student's on the stride-4"):
+        DistillationModule(teacher_checkpoint=str(path), model="edgenavmamba_tiny", model_kwargs={"head_stride": 4})
 
 
 def test_bad_checkpoints_are_clear_errors(tmp_path: Path, teacher_ckpt: Path) -> None:

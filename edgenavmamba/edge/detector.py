@@ -25,8 +25,8 @@ from edgenavmamba.errors import InputShapeError
 #: The paper's confidence threshold, used when the model card gives none.
 CONF_THRESHOLD = 0.25
 EXPORT_HINT = "export one with edgenav export --weights CKPT --out FILE.onnx (see edgenav export --help)"
-#: The head predicts on the stride-8 grid: 28 x 28 cells at 224 x 224.
-GRID_STRIDE = 8
+#: The head predicts on the stride-8 grid (28 x 28 cells at 224 x 224), or the stride-4 one.
+GRID_STRIDES = (8, 4)
 
 
 def check_output_layout(
@@ -37,22 +37,25 @@ def check_output_layout(
     got: str | None = None,
 ) -> None:
     """An :class:`~edgenavmamba.errors.InputShapeError` naming ``path`` unless ``shape`` is
-    ``(1, cells, 4 + 1 + num_classes)`` with one cell per stride-8 cell of an ``input_hw`` input.
+    ``(1, cells, 4 + 1 + num_classes)`` with one cell per stride-8 (or stride-4) cell of an
+    ``input_hw`` input.
 
     Dynamic (non-integer) dimensions pass; ``got`` describes the output in the message (default
     ``shape``). A foreign detector (another head, another layout) fails here instead of deep in
     decoding.
     """
     height, width = input_hw
-    cells = (height // GRID_STRIDE) * (width // GRID_STRIDE)
-    expected = (1, cells, 5 + num_classes)
+    layouts = [(1, (height // s) * (width // s), 5 + num_classes) for s in GRID_STRIDES]
+    expected = layouts[0]
     dims = list(shape)
-    fits = len(dims) == 3 and all(not isinstance(d, int) or d == e for d, e in zip(dims, expected, strict=True))
+    fits = len(dims) == 3 and any(
+        all(not isinstance(d, int) or d == e for d, e in zip(dims, layout, strict=True)) for layout in layouts
+    )
     if not fits or num_classes < 1:
         raise InputShapeError(
             f"{path}: a detector for {num_classes} classes gives one output {expected} at a {height}x{width} "
-            f"input (x1 y1 x2 y2, objectness and {num_classes} class logits per cell of the stride-{GRID_STRIDE} "
-            f"grid), this graph gives {got or dims}; {EXPORT_HINT}"
+            f"input (x1 y1 x2 y2, objectness and {num_classes} class logits per cell of the stride-8 "
+            f"grid; {layouts[1][1]} cells at stride 4), this graph gives {got or dims}; {EXPORT_HINT}"
         )
 
 
@@ -79,7 +82,7 @@ class OnnxDetector:
     Reads the input size, normalisation, class names and confidence threshold from the model card
     beside the file when there is one (see :mod:`edgenavmamba.edge.preprocess`). The graph is
     checked on load: one input ``(1, 3, H, W)`` at a fixed size and one output
-    ``(1, cells, 5 + classes)``, a cell per stride-8 cell (:func:`check_output_layout`); anything
+    ``(1, cells, 5 + classes)``, a cell per stride-8 (or stride-4) cell (:func:`check_output_layout`); anything
     else is an :class:`~edgenavmamba.errors.InputShapeError` naming the file.
 
     Args:

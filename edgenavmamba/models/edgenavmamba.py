@@ -336,6 +336,10 @@ def _ssm_per_block(use_ssm: bool | Sequence[bool | Sequence[bool]], depths: Sequ
     return flags
 
 
+#: The grids a head can predict on.
+HEAD_STRIDES = (8, 4)
+
+
 class DetectionHead(nn.Module):
     """Dense anchor-free head on the stride-8 grid, fed by a light top-down FPN.
 
@@ -349,6 +353,11 @@ class DetectionHead(nn.Module):
     (two more output channels, ``tanh``-bounded, zero at initialisation). Without it a box must
     hold its cell's centre, so a sliver narrower than a cell, cut by the frame between two cell
     centres, cannot be drawn tightly by any cell.
+
+    ``stride=4`` predicts on the stride-4 grid (56 x 56 cells at 224 x 224) instead: the tower's
+    stride-8 map, upsampled, is fused once more with stage 1's map. Cell centres lie 2 px from the
+    frame and 4 px apart, for the slivers and small boxes the stride-8 grid draws loosely; the
+    tower stays at stride 8, so the finer grid costs one block and the prediction at 56 x 56.
     """
 
     def __init__(
@@ -360,17 +369,23 @@ class DetectionHead(nn.Module):
         conv: HeadConv = "separable",
         act: ConvActivation = "silu",
         anchor_shift: bool = False,
+        stride: int = 8,
     ) -> None:
         super().__init__()
         if conv not in ("separable", "dense"):
             raise ValueError(f"unknown head conv {conv!r}; choose separable or dense")
+        if stride not in HEAD_STRIDES:
+            raise ValueError(f"head stride must be one of {tuple(HEAD_STRIDES)}, got {stride}")
         self.num_classes = num_classes
-        self.stride = 8
+        self.stride = stride
         block = DepthwiseSeparable if conv == "separable" else ConvBnAct
         # Lateral 1x1 convs for the stride-8/16/32 maps (stages 2-4).
         self.lateral = nn.ModuleList(nn.Conv2d(d, head_dim, 1, bias=False) for d in in_dims[1:])
         self.fuse = nn.ModuleList(block(head_dim, head_dim, act) for _ in in_dims[1:-1])
         self.tower = nn.Sequential(*(block(head_dim, head_dim, act) for _ in range(tower_depth)))
+        if stride == 4:  # stage 1's stride-4 map, fused with the tower's
+            self.fine_lateral = nn.Conv2d(in_dims[0], head_dim, 1, bias=False)
+            self.fine_fuse = block(head_dim, head_dim, act)
         self.anchor_shift = anchor_shift
         self.predict = nn.Conv2d(head_dim, 4 + 1 + num_classes + (2 if anchor_shift else 0), 1)
         nn.init.constant_(self.predict.bias[4], -4.0)  # few cells hold an object: start near p=0.02
@@ -383,8 +398,11 @@ class DetectionHead(nn.Module):
         x = maps[-1]
         for fuse, lateral_map in zip(reversed(self.fuse), reversed(maps[:-1]), strict=True):
             x = fuse(lateral_map + F.interpolate(x, size=lateral_map.shape[-2:], mode="nearest"))
-        raw = self.predict(self.tower(x))
-        return self.decode(raw, image_size)
+        x = self.tower(x)
+        if self.stride == 4:
+            fine = self.fine_lateral(features[0])
+            x = self.fine_fuse(fine + F.interpolate(x, size=fine.shape[-2:], mode="nearest"))
+        return self.decode(self.predict(x), image_size)
 
     def decode(self, raw: Tensor, image_size: tuple[int, int]) -> Tensor:
         rows, cols = raw.shape[-2:]
@@ -434,7 +452,8 @@ class EdgeNavMamba(nn.Module):
     ``conv_act`` is the activation of the conv layers (stem, conv branches, head; the gate before
     each scan stays SiLU), and ``head_conv`` the head's blocks: depthwise-separable, or dense 3x3
     convs. ReLU and dense convs are what int8 speeds up in onnxruntime (docs/edge.md, "int8").
-    ``head_anchor_shift`` lets each head cell move its anchor point (see :class:`DetectionHead`).
+    ``head_anchor_shift`` lets each head cell move its anchor point, and ``head_stride`` 4 puts
+    the head on the stride-4 grid (see :class:`DetectionHead`).
     """
 
     def __init__(
@@ -458,6 +477,7 @@ class EdgeNavMamba(nn.Module):
         conv_act: ConvActivation = "silu",
         head_conv: HeadConv = "separable",
         head_anchor_shift: bool = False,
+        head_stride: int = 8,
     ) -> None:
         super().__init__()
         if len(dims) != 4 or len(depths) != 4 or len(scan_strides) != 4:
@@ -494,7 +514,9 @@ class EdgeNavMamba(nn.Module):
             )
             for i in range(4)
         )
-        self.head = DetectionHead(dims, num_classes, head_dim, head_depth, head_conv, conv_act, head_anchor_shift)
+        self.head = DetectionHead(
+            dims, num_classes, head_dim, head_depth, head_conv, conv_act, head_anchor_shift, head_stride
+        )
         self.feature_info = [dict(num_chs=d, reduction=4 * 2**i, module=f"stages.{i}") for i, d in enumerate(dims)]
 
     def set_scan_backend(self, backend: ScanBackend) -> None:

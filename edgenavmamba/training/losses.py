@@ -20,6 +20,15 @@ MIN_ALIGNED_WEIGHT = 0.1
 BOX_LOSSES = {"giou": generalized_box_iou_loss, "ciou": complete_box_iou_loss}
 
 
+def grid_stride(predictions: Tensor, image_size: tuple[int, int]) -> int:
+    """The stride of the head's grid, from its cell count: 8, or 4 for a stride-4 head."""
+    cells = predictions.shape[-2]
+    for stride in (8, 4):
+        if (image_size[0] // stride) * (image_size[1] // stride) == cells:
+            return stride
+    raise ValueError(f"{cells} cells fit no stride-8 or stride-4 grid of a {image_size[0]}x{image_size[1]} image")
+
+
 def cell_centres(predictions: Tensor, image_size: tuple[int, int], stride: int = 8) -> Tensor:
     """Normalised ``(cx, cy)`` of each cell, ``(cells, 2)``, in the head's row-major order."""
     rows, cols = image_size[0] // stride, image_size[1] // stride
@@ -157,8 +166,9 @@ class DetectionLoss(nn.Module):
     def forward(
         self, predictions: Tensor, targets: list[dict[str, Tensor]], image_size: tuple[int, int]
     ) -> dict[str, Tensor]:
-        centres = cell_centres(predictions, image_size)
-        cell_size = predictions.new_tensor([8 / image_size[1], 8 / image_size[0]])
+        stride = grid_stride(predictions, image_size)
+        centres = cell_centres(predictions, image_size, stride)
+        cell_size = predictions.new_tensor([stride / image_size[1], stride / image_size[0]])
         boxes, obj_logits, cls_logits = predictions[..., :4], predictions[..., 4], predictions[..., 5:]
         obj_target = torch.zeros_like(obj_logits)
         box_losses, cls_losses, weights = [], [], []

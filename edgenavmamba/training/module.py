@@ -310,6 +310,11 @@ class DistillationModule(DetectorModule):
                 f"{teacher_checkpoint}: teacher classes {teacher.class_names} "
                 f"differ from the student's {self.class_names}"
             )
+        if teacher.model.head.stride != self.model.head.stride:  # the logit term matches cell for cell
+            raise CheckpointError(
+                f"{teacher_checkpoint}: the teacher's head predicts on the stride-{teacher.model.head.stride} grid, "
+                f"the student's on the stride-{self.model.head.stride} one; distil from a teacher with the same grid"
+            )
         self.teacher = teacher.model.requires_grad_(False).eval()
         self.feature_stages = list(feature_stages)
         self.adapters = nn.ModuleList(

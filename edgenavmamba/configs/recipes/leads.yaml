@@ -2,8 +2,8 @@
 # student (configs/edge_student.yaml) for 24 epochs, as its three seeds at lr 1e-3 in
 # edge_student_seeds.yaml were. lr 2e-3 at three seeds, now edge_student.yaml's rate (the edge
 # student ships the best of them on val), the no-SSM edge student at that rate, and the head whose
-# cells may move their anchor point (for the slivers the frame cuts). Selected on val,
-# scored on the held-out test split. The rows pin lr 2e-3, so their records hold if the default moves.
+# cells may move their anchor point, or that predicts on the stride-4 grid (for the slivers the
+# frame cuts). Selected on val, scored on the held-out test split. The rows pin lr 2e-3, so their records hold if the default moves.
 #   edgenav ablate --config recipes/leads.yaml --out benchmarks/results/recipe_leads.json --plot ''
 #   edgenav ablate --config recipes/leads.yaml --only lead_lr_2e-3 --out ...
 # Each run resumes from runs/NAME/checkpoints/last.ckpt; a run with max_epochs done is skipped.
@@ -30,3 +30,6 @@ runs:
   - name: lead_anchor_shift  # each head cell may move its anchor point by up to a cell (DetectionHead)
     configs: [edge_student.yaml]
     overrides: {model.init_args.lr: 2.0e-3, model.init_args.model_kwargs: {head_anchor_shift: true}}
+  - name: lead_head_stride_4  # the head on the stride-4 grid: cell centres 2 px from the frame (DetectionHead)
+    configs: [edge_student.yaml]
+    overrides: {model.init_args.lr: 2.0e-3, model.init_args.model_kwargs: {head_stride: 4}}
