@@ -52,8 +52,8 @@ def _provenance(record: dict) -> str:
 
 
 def _study_provenance(record: dict) -> str:
-    """A study table's provenance: the file's (its last ``edgenav ablate``, which also timed every
-    row's latency side by side) and, for rows trained and measured by earlier invocations, their
+    """A study table's provenance: the file's (its last ``edgenav ablate``, and which rows'
+    latencies it timed side by side) and, for rows trained and measured by earlier invocations, their
     commits and dates (each row's full command is in its ``provenance``)."""
     here = record["machine"]
     earlier: dict[str, list[str]] = {}

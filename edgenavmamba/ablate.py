@@ -14,8 +14,9 @@ Measurements are cached beside each run (``study_result.json``, keyed by the che
 re-run only measures what changed. Each row keeps the provenance (command, commit, date, machine)
 of the invocation that trained and measured it, so a table grown run by run over several sessions
 says where each row came from; the file's own provenance is that of its last invocation, which
-also timed every row's latency. The table goes to ``runs/ablate/ablations.json`` (the project's
-``benchmarks/results/ablations.json`` only when ``--out`` names it).
+also re-timed the latency of every row whose run folder is on its machine. The table goes to
+``runs/ablate/ablations.json`` (the project's ``benchmarks/results/ablations.json`` only when
+``--out`` names it).
 """
 
 from __future__ import annotations
@@ -366,9 +367,6 @@ def measure_run(study: StudyConfig, run: StudyRun, made_by: dict | None = None) 
     return row
 
 
-PROVENANCE_KEYS = ("command", "commit", "date", "machine")
-
-
 def _same_measurement(a: dict, b: dict) -> bool:
     return all(a.get(k) == b.get(k) for k in ("map50", "map50_95", "best_epoch", "selected_on"))
 
@@ -382,7 +380,7 @@ def with_provenance(row: dict, earlier: dict, made_by: dict) -> dict:
     before = {r.get("name"): r for r in earlier.get("rows", []) if isinstance(r, dict)}.get(row["name"])
     source = made_by
     if before is not None and _same_measurement(before, row):
-        source = before.get("provenance") or {k: earlier[k] for k in PROVENANCE_KEYS if k in earlier} or made_by
+        source = before.get("provenance") or {k: earlier[k] for k in made_by if k in earlier} or made_by
     return {**row, "provenance": source}
 
 
@@ -433,17 +431,10 @@ def run_study(
 
     With ``only``, the other runs' rows of an existing table at ``out`` are kept.
     """
-    import datetime as dt
-
-    from edgenavmamba.measure import git_commit, machine_info, recorded_command, repo_relative, write_results
+    from edgenavmamba.measure import git_commit, provenance, repo_relative, write_results
 
     commit = git_commit()  # the code the runs trained with, before hours of other commits land
-    made_by = {
-        "command": recorded_command(),
-        "commit": commit,
-        "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
-        "machine": machine_info(),
-    }
+    made_by = provenance(commit)
     study, path = load_study(config)
     out = Path(str(out).format(study=path.stem))  # each study its own files by default
     plot = Path(str(plot).format(study=path.stem)) if plot else None

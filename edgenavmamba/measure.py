@@ -179,6 +179,16 @@ def recorded_command(argv: Sequence[str] | None = None, root: str | os.PathLike 
     return shlex.join([*head, *(repo_relative(arg, root) for arg in argv[1:])])
 
 
+def provenance(commit: str | None = None) -> dict:
+    """Who made a result: the command, the commit (default: :func:`git_commit` now), the date, the machine."""
+    return {
+        "command": recorded_command(),
+        "commit": commit or git_commit(),
+        "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+        "machine": machine_info(),
+    }
+
+
 def write_results(path: str | os.PathLike, payload: dict, commit: str | None = None) -> Path:
     """Write ``payload`` with provenance to ``path`` atomically (a crash never leaves half a file).
 
@@ -187,14 +197,7 @@ def write_results(path: str | os.PathLike, payload: dict, commit: str | None = N
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    record = {
-        "command": recorded_command(),
-        "commit": commit or git_commit(),
-        "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
-        "machine": machine_info(),
-        **payload,
-    }
-    return write_json_atomic(path, record)
+    return write_json_atomic(path, {**provenance(commit), **payload})
 
 
 @contextlib.contextmanager

@@ -25,7 +25,8 @@ from edgenavmamba.errors import InputShapeError
 #: The paper's confidence threshold, used when the model card gives none.
 CONF_THRESHOLD = 0.25
 EXPORT_HINT = "export one with edgenav export --weights CKPT --out FILE.onnx (see edgenav export --help)"
-#: The head predicts on the stride-8 grid (28 x 28 cells at 224 x 224), or the stride-4 one.
+#: The head predicts on the stride-8 grid (28 x 28 cells at 224 x 224), or the stride-4 one: the
+#: models' ``HEAD_STRIDES``, restated here because the edge runtime does not import torch.
 GRID_STRIDES = (8, 4)
 
 

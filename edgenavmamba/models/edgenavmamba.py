@@ -375,7 +375,7 @@ class DetectionHead(nn.Module):
         if conv not in ("separable", "dense"):
             raise ValueError(f"unknown head conv {conv!r}; choose separable or dense")
         if stride not in HEAD_STRIDES:
-            raise ValueError(f"head stride must be one of {tuple(HEAD_STRIDES)}, got {stride}")
+            raise ValueError(f"head stride must be one of {HEAD_STRIDES}, got {stride}")
         self.num_classes = num_classes
         self.stride = stride
         block = DepthwiseSeparable if conv == "separable" else ConvBnAct

@@ -12,6 +12,8 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 from torchvision.ops import box_iou, complete_box_iou_loss, generalized_box_iou_loss
 
+from edgenavmamba.models.edgenavmamba import HEAD_STRIDES
+
 #: How cells are matched to ground-truth boxes (see :class:`DetectionLoss`).
 ASSIGNERS = ("centre", "task_aligned")
 #: The least weight of a task-aligned positive's box and class terms.
@@ -23,7 +25,7 @@ BOX_LOSSES = {"giou": generalized_box_iou_loss, "ciou": complete_box_iou_loss}
 def grid_stride(predictions: Tensor, image_size: tuple[int, int]) -> int:
     """The stride of the head's grid, from its cell count: 8, or 4 for a stride-4 head."""
     cells = predictions.shape[-2]
-    for stride in (8, 4):
+    for stride in HEAD_STRIDES:
         if (image_size[0] // stride) * (image_size[1] // stride) == cells:
             return stride
     raise ValueError(f"{cells} cells fit no stride-8 or stride-4 grid of a {image_size[0]}x{image_size[1]} image")
