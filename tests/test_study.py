@@ -97,6 +97,7 @@ def test_the_leads_study_runs_the_shipped_budget_with_one_change_a_row() -> None
     runs = study.runs
     names = ["lead_lr_2e-3", "lead_lr_2e-3_seed1", "lead_lr_2e-3_seed2"]
     names += ["lead_no_ssm", "lead_no_ssm_seed1", "lead_no_ssm_seed2", "lead_anchor_shift", "lead_head_stride_4"]
+    names += ["lead_no_ssm_head_stride_4"]
     assert [r.name for r in runs] == names
     assert study.max_epochs == 24 and study.split == "test" and not study.navigate
     assert all(r.configs == ["edge_student.yaml"] for r in runs)
@@ -140,6 +141,7 @@ def test_a_row_names_the_val_score_its_checkpoint_was_chosen_on() -> None:
         ("ablations/study.yaml", "student_d4", {"model_kwargs": {"d_state": 4, "scan_backend": "fused"}}),
         ("recipes/leads.yaml", "lead_anchor_shift", {"model_kwargs": {"head_anchor_shift": True}, "lr": 2e-3}),
         ("recipes/leads.yaml", "lead_head_stride_4", {"model_kwargs": {"head_stride": 4}, "lr": 2e-3}),
+        ("recipes/leads.yaml", "lead_no_ssm_head_stride_4", {"model_kwargs": {"use_ssm": False, "head_stride": 4}}),
         ("recipes/kd.yaml", "teacher_converging", {"model": "edgenavmamba_teacher", "lr": 1e-3}),
         ("recipes/kd.yaml", "teacher_edge_recipe", {"model": "edgenavmamba_teacher", "lr": 2e-3}),
         ("recipes/kd.yaml", "edge_student_kd_logits", {"model": "edgenavmamba_student_hybrid", "lambda_feat": 0.0}),

@@ -1,9 +1,9 @@
 # The recipe study's leads (configs/recipes/study.yaml, 6 epochs) at the shipped budget: the edge
 # student (configs/edge_student.yaml) for 24 epochs, as its three seeds at lr 1e-3 in
 # edge_student_seeds.yaml were. lr 2e-3 at three seeds, now edge_student.yaml's rate (the edge
-# student ships the best of them on val), the no-SSM edge student at that rate, and the head whose
+# student ships the best of them on val), the no-SSM edge student at that rate, the head whose
 # cells may move their anchor point, or that predicts on the stride-4 grid (for the slivers the
-# frame cuts). Selected on val, scored on the held-out test split. The rows pin lr 2e-3, so their
+# frame cuts), and that head on the no-SSM network (which wins back its cost). Selected on val, scored on the held-out test split. The rows pin lr 2e-3, so their
 # records hold if the default moves.
 #   edgenav ablate --config recipes/leads.yaml --out benchmarks/results/recipe_leads.json --plot ''
 #   edgenav ablate --config recipes/leads.yaml --only lead_lr_2e-3 --out ...
@@ -34,3 +34,6 @@ runs:
   - name: lead_head_stride_4  # the head on the stride-4 grid: cell centres 2 px from the frame (DetectionHead)
     configs: [edge_student.yaml]
     overrides: {model.init_args.lr: 2.0e-3, model.init_args.model_kwargs: {head_stride: 4}}
+  - name: lead_no_ssm_head_stride_4  # both: the stride-4 head on the conv-only network
+    configs: [edge_student.yaml]
+    overrides: {model.init_args.lr: 2.0e-3, model.init_args.model_kwargs: {use_ssm: false, head_stride: 4}}
