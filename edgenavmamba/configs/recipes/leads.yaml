@@ -3,8 +3,8 @@
 # edge_student_seeds.yaml were. lr 2e-3 at three seeds, now edge_student.yaml's rate (the edge
 # student ships the best of them on val), the no-SSM edge student at that rate, the head whose
 # cells may move their anchor point, or that predicts on the stride-4 grid (for the slivers the
-# frame cuts), and that head on the no-SSM network (which wins back its cost). Selected on val, scored on the held-out test split. The rows pin lr 2e-3, so their
-# records hold if the default moves.
+# frame cuts), and that head on the no-SSM network (which wins back its cost). Selected on val,
+# scored on the held-out test split. The rows pin lr 2e-3, so their records hold if the default moves.
 #   edgenav ablate --config recipes/leads.yaml --out benchmarks/results/recipe_leads.json --plot ''
 #   edgenav ablate --config recipes/leads.yaml --only lead_lr_2e-3 --out ...
 # Each run resumes from runs/NAME/checkpoints/last.ckpt; a run with max_epochs done is skipped.
