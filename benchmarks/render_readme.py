@@ -63,6 +63,8 @@ def _study_provenance(record: dict) -> str:
             continue
         machine = source["machine"]
         where = "" if machine["cpu"] == here["cpu"] else f", {machine['cpu']} ({machine['cores']} cores)"
+        if row.get("precision", record.get("precision")) != record.get("precision"):
+            where += f", {row['precision']}"
         earlier.setdefault(f"`{short_commit(source['commit'])}` ({source['date'][:10]}{where})", []).append(row["name"])
     if not earlier:
         return _provenance(record)

@@ -321,7 +321,7 @@ def measure_run(study: StudyConfig, run: StudyRun, made_by: dict | None = None) 
         cached = {}
     if cached.get("key") == key:
         # The best checkpoint is the same, but training may have gone on without beating it.
-        row = {**cached["row"], **training_record(folder)}
+        row = {"precision": study.precision, **cached["row"], **training_record(folder)}
         if (
             study.navigate and cached.get("navigation_key") != nav_key
         ):  # a new policy: only navigation is measured again
@@ -354,6 +354,7 @@ def measure_run(study: StudyConfig, run: StudyRun, made_by: dict | None = None) 
         "map50": accuracy["map50"],
         "map50_95": accuracy["map50_95"],
         "split": study.split,
+        "precision": study.precision,
         "per_class": accuracy["per_class"],
         "recall_by_side": accuracy["recall_by_side"],
         "best_epoch": int(checkpoint["epoch"]) + 1,
@@ -456,6 +457,8 @@ def run_study(
     rows = {}
     if only:  # keep the other runs' rows of an earlier table
         rows = {r["name"]: r for r in earlier.get("rows", []) if isinstance(r, dict) and "name" in r}
+        # Rows written before rows had their own precision were trained at their table's.
+        rows = {name: {"precision": earlier.get("precision"), **row} for name, row in rows.items()}
     for run in runs:
         if (run_dir(study, run) / "checkpoints" / "best.ckpt").is_file():
             print(f"[{run.name}] measuring", flush=True)

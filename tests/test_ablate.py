@@ -54,6 +54,7 @@ def test_a_tiny_study_trains_measures_and_resumes(tmp_path: Path, monkeypatch) -
         assert 0.0 <= row["map50_95"] <= row["map50"] <= 1.0
         assert set(row["per_class"]) <= {"red", "blue", "black"}
         assert row["navigation"]["episodes"] == 1 and row["train_seconds"] > 0
+        assert row["precision"] == record["precision"]  # what it was trained at
     assert (tmp_path / "plot.png").read_bytes()[:4] == b"\x89PNG"
     assert {"command", "commit", "date", "machine"} <= set(record)
     assert all(row["provenance"]["commit"] == record["commit"] for row in record["rows"])

@@ -98,6 +98,10 @@ def test_a_study_table_names_the_runs_that_made_its_earlier_rows() -> None:
     record["rows"][0]["latency_timing"] = "an earlier run: round-robin over 2 runs, 50 rounds"
     assert "timed the latency of `b`; the other rows keep an earlier run's" in RENDER._study_provenance(record)
     assert "`a` at `aaaaaaaaaaaa-dirty` (2026-12-13)" in text and "`b` at" not in text
+    # A row trained at another precision than the table's says so.
+    record["precision"] = "32-true"
+    record["rows"][0]["precision"] = "bf16-mixed"
+    assert "`a` at `aaaaaaaaaaaa-dirty` (2026-12-13, bf16-mixed)" in RENDER._study_provenance(record)
     # Rows all made by the file's own run: the plain footer.
     record["rows"] = record["rows"][1:]
     assert RENDER._study_provenance(record) == RENDER._provenance(record)

@@ -7,7 +7,7 @@
 # (a DetectorModule); the others distil from the teacher.
 data: data/shapes
 max_epochs: 2          # the 2-core CPU budget of the published table (the paper's recipe); see recipes/study.yaml
-precision: bf16-mixed  # float32 scan and losses inside; use 32-true on hardware without bf16
+precision: 32-true  # as the other studies; bf16-mixed (float32 scan and losses inside) is faster where the CPU has bf16
 latency_repeats: 50
 navigation:
   scenario: three_boxes
