@@ -535,9 +535,11 @@ def ablations_table() -> str | None:
     record = _load("ablations")
     if record is None:
         return None
+    policy_note, other_policy = _other_policies(record)
     body = []
     for r in record["rows"]:
         nav = r["navigation"]
+        mark = " †" if r["name"] in other_policy else ""
         body.append(
             [
                 r["name"],
@@ -546,13 +548,29 @@ def ablations_table() -> str | None:
                 f"{r['latency_ms_p50']:.1f}",
                 f"{r['map50']:.3f}",
                 f"{r['map50_95']:.3f}",
-                f"{100 * nav['success_rate']:.0f}% ({nav['episodes']})",
+                f"{100 * nav['success_rate']:.0f}% ({nav['episodes']}){mark}",
                 str(r["epochs"]),
             ]
         )
     header = ["run", "params", "GMACs (no scan / with scan)", "ONNX ms, 1 thread, p50", "mAP@0.5", "mAP@0.5:0.95"]
     header += [f"{record['navigation']['scenario'].replace('_', ' ')} success (episodes)", "epochs"]
-    return _table(header, body) + _not_trained_note(record, quote=False) + _study_provenance(record)
+    table = _table(header, body) + policy_note
+    return table + _not_trained_note(record, quote=False) + _study_provenance(record)
+
+
+def _other_policies(record: dict) -> tuple[str, set[str]]:
+    """A note, and the rows it marks, when some rows navigated with another policy than the rows
+    the file's own run measured (a table regenerated a few rows at a time)."""
+    made_now = [r for r in record["rows"] if r.get("provenance", {}).get("commit") == record["commit"]]
+    policy = {r["name"]: (r.get("navigation") or {}).get("policy") for r in record["rows"]}
+    current = {policy[r["name"]] for r in made_now or record["rows"][:1]}
+    other = {name: p for name, p in policy.items() if p not in current}
+    if not other:
+        return "", set()
+    earlier = ", ".join(f"`{p}`" for p in sorted(set(other.values())))
+    now = ", ".join(f"`{p}`" for p in sorted(current))
+    note = f"\n† Navigated with {earlier}, an earlier policy; the other rows with {now}.\n"
+    return note, set(other)
 
 
 def _shipped_table(name: str, prefix: str, shipped_as: str) -> Callable[[], str | None]:

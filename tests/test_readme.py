@@ -105,3 +105,13 @@ def test_a_study_table_names_the_runs_that_made_its_earlier_rows() -> None:
     # Rows all made by the file's own run: the plain footer.
     record["rows"] = record["rows"][1:]
     assert RENDER._study_provenance(record) == RENDER._provenance(record)
+
+
+def test_a_study_table_marks_rows_that_navigated_with_another_policy() -> None:
+    last = {"command": "edgenav ablate --only b", "commit": "b" * 40, "date": "2026-12-22", "machine": {}}
+    rows = [{"name": "a", "provenance": {**last, "commit": "a" * 40}, "navigation": {"policy": "runs/old.zip"}}]
+    rows += [{"name": "b", "provenance": last, "navigation": {"policy": "weights/new.zip"}}]
+    note, marked = RENDER._other_policies({**last, "rows": rows})
+    assert marked == {"a"} and "`runs/old.zip`, an earlier policy; the other rows with `weights/new.zip`" in note
+    rows[0]["navigation"]["policy"] = "weights/new.zip"
+    assert RENDER._other_policies({**last, "rows": rows}) == ("", set())
