@@ -455,10 +455,10 @@ def run_study(
             train_run(study, run)
     earlier = _earlier_table(Path(out))
     rows = {}
-    if only:  # keep the other runs' rows of an earlier table
-        rows = {r["name"]: r for r in earlier.get("rows", []) if isinstance(r, dict) and "name" in r}
-        # Rows written before rows had their own precision were trained at their table's.
-        rows = {name: {"precision": earlier.get("precision"), **row} for name, row in rows.items()}
+    if only:  # keep the other runs' rows of an earlier table; one written before rows had their
+        # own precision was trained at its table's
+        kept = [r for r in earlier.get("rows", []) if isinstance(r, dict) and "name" in r]
+        rows = {r["name"]: {"precision": earlier.get("precision"), **r} for r in kept}
     for run in runs:
         if (run_dir(study, run) / "checkpoints" / "best.ckpt").is_file():
             print(f"[{run.name}] measuring", flush=True)
