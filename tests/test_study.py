@@ -97,7 +97,7 @@ def test_the_leads_study_runs_the_shipped_budget_with_one_change_a_row() -> None
     runs = study.runs
     names = ["lead_lr_2e-3", "lead_lr_2e-3_seed1", "lead_lr_2e-3_seed2"]
     names += ["lead_no_ssm", "lead_no_ssm_seed1", "lead_no_ssm_seed2", "lead_anchor_shift", "lead_head_stride_4"]
-    names += ["lead_no_ssm_head_stride_4"]
+    names += ["lead_no_ssm_head_stride_4", "lead_no_ssm_head_stride_4_seed1", "lead_no_ssm_head_stride_4_seed2"]
     assert [r.name for r in runs] == names
     assert study.max_epochs == 24 and study.split == "test" and not study.navigate
     assert all(r.configs == ["edge_student.yaml"] for r in runs)

@@ -37,3 +37,7 @@ runs:
   - name: lead_no_ssm_head_stride_4  # both: the stride-4 head on the conv-only network
     configs: [edge_student.yaml]
     overrides: {model.init_args.lr: 2.0e-3, model.init_args.model_kwargs: {use_ssm: false, head_stride: 4}}
+  - name: lead_no_ssm_head_stride_4  # its spread at seeds 1 and 2: the best seed-0 lead on val
+    configs: [edge_student.yaml]
+    overrides: {model.init_args.lr: 2.0e-3, model.init_args.model_kwargs: {use_ssm: false, head_stride: 4}}
+    seeds: [1, 2]  # lead_no_ssm_head_stride_4_seed1, lead_no_ssm_head_stride_4_seed2
