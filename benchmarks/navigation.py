@@ -9,6 +9,8 @@ folder a policy came from (default ``runs/nav/SCENARIO``), for its training curv
 time. Writes benchmarks/results/navigation.json, docs/success_rate.png (success against timesteps,
 like the paper's Fig. 8), docs/three_boxes.gif (a successful three-box episode with the first
 detector's boxes) and docs/three_boxes_blocked.gif (one whose goal was blocked at the start).
+The two pictures go to docs/ only with the project's record (the default ``--out``); another
+``--out`` writes the GIF only where ``--video`` says.
 
 ``--earlier FILE`` takes the training columns from an earlier record of the same policy (same
 scenario and timesteps) when its run folder is not on this machine, and then keeps
@@ -32,6 +34,14 @@ from edgenavmamba.weights import policy_zip
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"
+DOCS_VIDEO = ROOT / "docs" / "three_boxes.gif"
+
+
+def is_project_record(out: Path) -> bool:
+    """Whether ``out`` is the project's navigation.json, the record the docs' pictures belong to."""
+    return out.resolve() == (RESULTS / "navigation.json").resolve()
+
+
 TRAINING_COLUMNS = ("timesteps", "training_success_last_100", "ppo_wall_s")
 
 
@@ -67,7 +77,12 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2, help="episode processes (same result for any)")
     parser.add_argument("--actions", choices=["argmax", "sampled", "both"], default="argmax")
     parser.add_argument("--sampled-only-for", nargs="+", default=None, help="detectors that also get sampled rows")
-    parser.add_argument("--video", type=Path, default=ROOT / "docs" / "three_boxes.gif")
+    parser.add_argument(
+        "--video",
+        type=Path,
+        default=None,
+        help="the three-box GIF (default: docs/three_boxes.gif with the project's record, else none)",
+    )
     parser.add_argument("--earlier", type=Path, default=None, help="a navigation record, for runs not on this machine")
     parser.add_argument("--out", type=Path, default=RESULTS / "navigation.json")
     args = parser.parse_args()
@@ -76,6 +91,8 @@ def main() -> None:
     except EdgeNavError as error:
         sys.exit(f"error: {error}")
     commit = git_commit()  # before the plot and the GIFs land in docs/
+    project_record = is_project_record(args.out)
+    video = args.video or (DOCS_VIDEO if project_record else None)
     rows, curves = [], {}
     runs, policies = dict(item.split("=", 1) for item in args.run), dict(item.split("=", 1) for item in args.policy)
     for scenario in args.scenarios:
@@ -104,13 +121,13 @@ def main() -> None:
                 start = time.perf_counter()
                 result = run_episodes_parallel(setup, args.episodes, args.seed, args.workers, deterministic=not sampled)
                 wall = time.perf_counter() - start
-                if scenario == "three_boxes" and detector == args.detectors[0] and not sampled:
+                if video is not None and scenario == "three_boxes" and detector == args.detectors[0] and not sampled:
                     # The GIF at 224 px, for people to look at.
                     gif = EpisodeSetup(setup.policy, scenario, detector, 224)
                     gif_policy, env = gif.build()
-                    write_episode_gif(gif_policy, env, result["first_success_seed"] or args.seed, args.video)
+                    write_episode_gif(gif_policy, env, result["first_success_seed"] or args.seed, video)
                     if result["first_blocked_success_seed"] is not None:
-                        blocked = args.video.with_name(args.video.stem + "_blocked.gif")
+                        blocked = video.with_name(video.stem + "_blocked.gif")
                         write_episode_gif(gif_policy, env, result["first_blocked_success_seed"], blocked)
                     env.close()
                 rows.append(
@@ -127,9 +144,9 @@ def main() -> None:
                 )
                 mode = "sampled" if sampled else "argmax"
                 print(f"{scenario} / {detector} / {mode}: {result['success_rate']:.1%} over {args.episodes} episodes")
-    if curves and not any("training_columns_from" in row for row in rows):
+    if project_record and curves and not any("training_columns_from" in row for row in rows):
         plot_success_curves(curves, ROOT / "docs" / "success_rate.png")
-    else:
+    elif project_record:
         print("docs/success_rate.png kept: the training logs of its runs are not on this machine")
     write_results(args.out, {"benchmark": "navigation", "rows": rows}, commit=commit)
     print(f"wrote {args.out}")

@@ -64,3 +64,17 @@ def test_the_table_names_where_its_training_columns_came_from() -> None:
     note = render._earlier_training_note(record)
     assert "`benchmarks/results/navigation.json` at commit `abcdef012345` (2026-12-17)" in note
     assert render._earlier_training_note({"rows": [{}]}) == ""
+
+
+def test_another_record_leaves_the_docs_pictures_alone(tmp_path, monkeypatch) -> None:
+    docs = {path: path.read_bytes() for path in (ROOT / "docs").glob("*.gif")}
+    docs[ROOT / "docs" / "success_rate.png"] = (ROOT / "docs" / "success_rate.png").read_bytes()
+    out = tmp_path / "navigation_other.json"
+    argv = ["navigation.py", "--scenarios", "three_boxes", "--detectors", "oracle", "--episodes", "1",
+            "--workers", "1", "--runs", str(tmp_path), "--out", str(out)]  # fmt: skip
+    monkeypatch.setattr("sys.argv", argv)
+    NAVIGATION.main()
+    assert [row["scenario"] for row in json.loads(out.read_text())["rows"]] == ["three_boxes"]
+    assert all(path.read_bytes() == data for path, data in docs.items())
+    assert not NAVIGATION.is_project_record(out)
+    assert NAVIGATION.is_project_record(ROOT / "benchmarks" / "results" / "navigation.json")
