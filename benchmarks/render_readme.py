@@ -445,6 +445,10 @@ def _seed_spreads(rows: list[dict], columns: int, first_metric: int) -> list[lis
     return lines
 
 
+#: The variant the recipe studies pin, ``edge_student.yaml``'s when they ran: the rows' base, not a change.
+HYBRID = {"model.init_args.model": "edgenavmamba_student_hybrid"}
+
+
 def _recipes_table(name: str, base: dict[str, Any], base_name: str) -> Callable[[], str | None]:
     """A recipe study (``recipes``, ``recipe_leads``): one row per recipe, the same budget, scored
     on the test split. ``base`` holds the overrides every row starts from (the lr a study pins), so
@@ -733,6 +737,7 @@ def int8_sensitivity_table() -> str | None:
 
 
 TABLES: dict[str, Callable[[], str | None]] = {
+    "int8_edge": _int8_table("int8_edge_accuracy", "edge student ONNX"),
     "int8_hybrid": _int8_table("int8_hybrid_accuracy", "hybrid student ONNX"),
     "int8_sensitivity": int8_sensitivity_table,
     "edge": _bench_table("edge_bench"),
@@ -740,11 +745,12 @@ TABLES: dict[str, Callable[[], str | None]] = {
     "edge_variants": _bench_table("edge_variants_bench"),  # the paper's student against the strided ones
     "nav_throughput": nav_throughput_table,
     "ppo_throughput": ppo_throughput_table,
+    "shipped_edge": _shipped_table("shipped_edge_weights", "edge_student", "edgenavmamba_student_nossm_stride4"),
     "shipped_hybrid": _shipped_table("shipped_hybrid_weights", "hybrid_student", "edgenavmamba_student_hybrid"),
     "detection": detection_table,
     "detector_accuracy": detector_accuracy_table,
-    "recipes": _recipes_table("recipes", {"model.init_args.lr": 1e-3}, "`edge_student.yaml` at lr 1e-3"),
-    "recipe_leads": _recipes_table("recipe_leads", {"model.init_args.lr": 2e-3}, "`edge_student.yaml` (lr 2e-3)"),
+    "recipes": _recipes_table("recipes", {**HYBRID, "model.init_args.lr": 1e-3}, "the hybrid at lr 1e-3"),
+    "recipe_leads": _recipes_table("recipe_leads", {**HYBRID, "model.init_args.lr": 2e-3}, "the hybrid at lr 2e-3"),
     "edge_student_seeds": edge_student_seeds_table,
     "kd": kd_table,
     "train_speed": train_speed_table,

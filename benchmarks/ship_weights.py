@@ -1,12 +1,14 @@
 """Ship trained detectors as package data, and check each shipped ONNX file against its checkpoint.
 
     python benchmarks/ship_weights.py --data data/shapes --test \
-        --hybrid-student runs/edge_student/checkpoints/best.ckpt \
-        --out benchmarks/results/shipped_hybrid_weights.json
+        --edge-student runs/edge_student/checkpoints/best.ckpt \
+        --out benchmarks/results/shipped_edge_weights.json
     python benchmarks/ship_weights.py --data data/shapes \
         --student runs/student/checkpoints/best.ckpt --teacher runs/teacher/checkpoints/best.ckpt
 
-Exports each detector given to its shipped files (the edge student: ONNX and a weights-only
+Each checkpoint is rebuilt as the registered variant it ships as (its weights must load strictly
+into it, whatever variant and ``model_kwargs`` it was trained as), so every shipped file loads into
+the variant its card names. Exports each detector given to its shipped files (the edge student: ONNX and a weights-only
 checkpoint; the paper's student and the teacher: the checkpoint), each with its model card,
 evaluates the ONNX file and the checkpoint on the val split (``--test``: each checkpoint on the
 test split too, recorded on its card), and moves the files into ``edgenavmamba/weights/`` only
@@ -29,15 +31,16 @@ import torch
 from edgenavmamba.errors import EdgeNavError
 from edgenavmamba.evaluate import evaluate
 from edgenavmamba.measure import git_commit, write_results
-from edgenavmamba.training.callbacks import export_checkpoint
-from edgenavmamba.weights import WEIGHTS_DIR
+from edgenavmamba.training.callbacks import export_model
+from edgenavmamba.training.module import CheckpointError, DetectorModule, detector_hparams, load_detector_checkpoint
+from edgenavmamba.weights import EDGE_STUDENT, WEIGHTS_DIR
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"
 TOLERANCE = 0.005
 #: The shipped name of each detector this script takes and the files it ships; an ONNX file is
 #: checked against its checkpoint. The other variants are rebuilt with edgenav fit / export.
-SHIPPED_AS = {"hybrid_student": ("edgenavmamba_student_hybrid", ("onnx", "ckpt")),
+SHIPPED_AS = {"edge_student": (EDGE_STUDENT, ("onnx", "ckpt")),
               "student": ("edgenavmamba_student", ("ckpt",)),
               "teacher": ("edgenavmamba_teacher", ("ckpt",))}  # fmt: skip
 #: Checkpoints stored in float16 (half the bytes; loading casts back to float32). The teacher is
@@ -54,6 +57,20 @@ def run_config(checkpoint: Path) -> str | None:
         return str(configs[-1])
     card = checkpoint.with_name(checkpoint.name + ".json")
     return json.loads(card.read_text()).get("training_config") if card.is_file() else None
+
+
+def as_variant(checkpoint: Path, name: str) -> DetectorModule:
+    """The checkpoint's detector as the registered variant ``name`` with no ``model_kwargs``."""
+    trained = load_detector_checkpoint(checkpoint)
+    module = DetectorModule(**{**detector_hparams(dict(trained.hparams)), "model": name, "model_kwargs": {}})
+    try:
+        module.model.load_state_dict(trained.model.state_dict())
+    except RuntimeError as error:
+        was = f"{trained.hparams.get('model')} with {trained.hparams.get('model_kwargs') or {}}"
+        raise CheckpointError(
+            f"{checkpoint}: its weights ({was}) do not fit {name}; pass the checkpoint of that architecture"
+        ) from error
+    return module.eval()
 
 
 def _shipped_path(result: dict, file_name: str) -> dict:
@@ -80,9 +97,10 @@ def ship(args: argparse.Namespace) -> int:
                 card_metrics["test/recall_by_side"] = test["recall_by_side"]
                 metrics["test"] = test
             dtype, config = STORED_AS.get(key, torch.float32), run_config(checkpoint)
+            module = as_variant(checkpoint, name)
             for fmt in formats:
                 path = staging / f"{name}.{fmt}"
-                export_checkpoint(checkpoint, path, fmt, args.image_size, card_metrics, config, dtype, commit)
+                export_model(module, path, fmt, args.image_size, card_metrics, config, dtype, commit)
                 files += [(path, checkpoint), (path.with_name(path.name + ".json"), checkpoint)]
             if "onnx" not in formats:
                 checks[key] = {"ckpt": metrics}
@@ -136,9 +154,7 @@ def ship(args: argparse.Namespace) -> int:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", required=True)
-    parser.add_argument(
-        "--hybrid-student", type=Path, help="checkpoint to ship as edgenavmamba_student_hybrid (the edge student)"
-    )
+    parser.add_argument("--edge-student", type=Path, help=f"checkpoint to ship as {EDGE_STUDENT} (the edge student)")
     parser.add_argument("--student", type=Path, help="checkpoint to ship as edgenavmamba_student (the paper's)")
     parser.add_argument("--teacher", type=Path, help="checkpoint to ship as edgenavmamba_teacher")
     parser.add_argument("--image-size", type=int, default=224)

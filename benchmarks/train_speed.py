@@ -19,6 +19,7 @@ import torch
 
 from edgenavmamba.measure import git_commit, round_robin, write_results
 from edgenavmamba.training import DetectorModule, DistillationModule
+from edgenavmamba.weights import EDGE_STUDENT
 
 RESULTS = Path(__file__).parent / "results"
 
@@ -49,7 +50,7 @@ def main() -> None:
         ckpt = Path(tmp) / "teacher.ckpt"
         torch.save({"state_dict": teacher.state_dict(), "hyper_parameters": dict(teacher.hparams)}, ckpt)
         modules = {"teacher": teacher}
-        students = {"edge student": "edgenavmamba_student_hybrid", "paper's student": "edgenavmamba_student"}
+        students = {"edge student": EDGE_STUDENT, "paper's student": "edgenavmamba_student"}
         for label, variant in students.items():
             modules[f"{label} (no KD)"] = DetectorModule(model=variant)
             modules[f"{label} (KD)"] = DistillationModule(teacher_checkpoint=str(ckpt), model=variant)

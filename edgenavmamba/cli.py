@@ -27,9 +27,9 @@ LIGHTNING_COMMANDS = {
 
 
 CONFIG_DIR = Path(__file__).parent / "configs"
-# The default detector of run, navigate, evaluate and predict: the shipped hybrid student
+# The default detector of run, navigate, evaluate and predict: the shipped edge student
 # (see edgenavmamba/weights/README.md).
-DETECTOR_HELP = f"the shipped hybrid student, {DEFAULT_DETECTOR.relative_to(DEFAULT_DETECTOR.parents[2]).as_posix()}"
+DETECTOR_HELP = f"the shipped edge student, {DEFAULT_DETECTOR.relative_to(DEFAULT_DETECTOR.parents[2]).as_posix()}"
 
 
 def _int_at_least(minimum: int, text: str) -> int:

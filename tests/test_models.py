@@ -20,6 +20,7 @@ VARIANTS = [
     "edgenavmamba_student_strided",
     "edgenavmamba_student_edge",
     "edgenavmamba_student_hybrid",
+    "edgenavmamba_student_nossm_stride4",
     "edgenavmamba_student_dense_head",
     "edgenavmamba_tiny",
 ]
@@ -40,8 +41,10 @@ def test_output_and_feature_shapes(name: str) -> None:
         predictions = model.forward_head(features, (64, 96))
     assert [f.shape[1] for f in features] == list(model.dims)
     assert [tuple(f.shape[-2:]) for f in features] == [(64 // s, 96 // s) for s in (4, 8, 16, 32)]
-    # stride-8 grid, 4 box coordinates + objectness + 3 class logits per cell
-    assert predictions.shape == (2, (64 // 8) * (96 // 8), 4 + 1 + 3)
+    # the head's grid (stride 8, or 4), 4 box coordinates + objectness + 3 class logits per cell
+    stride = model.head.stride
+    assert stride == (4 if name.endswith("stride4") else 8)
+    assert predictions.shape == (2, (64 // stride) * (96 // stride), 4 + 1 + 3)
     torch.testing.assert_close(model(images), predictions)
 
 
@@ -220,13 +223,13 @@ def test_a_stride_4_head_draws_the_sliver_the_stride_8_cells_cannot() -> None:
     assert ious[4] > 0.95 and ious[8] < 0.7
 
 
-def test_the_hybrid_variant_loads_the_shipped_edge_student() -> None:
+def test_the_edge_variant_loads_the_shipped_edge_student() -> None:
     from edgenavmamba.training.module import load_checkpoint_file
-    from edgenavmamba.weights import HYBRID_STUDENT_CKPT
+    from edgenavmamba.weights import EDGE_STUDENT, EDGE_STUDENT_CKPT
 
-    state = load_checkpoint_file(HYBRID_STUDENT_CKPT)["state_dict"]
+    state = load_checkpoint_file(EDGE_STUDENT_CKPT)["state_dict"]
     weights = {k.removeprefix("model."): v for k, v in state.items() if k.startswith("model.")}
-    model = create_detector("edgenavmamba_student_hybrid")
+    model = create_detector(EDGE_STUDENT)
     model.load_state_dict(weights)  # strict: the registered variant is the shipped architecture
     assert count_params(model) == sum(
         v.numel() for k, v in weights.items() if "running" not in k and "num_batches" not in k

@@ -166,16 +166,16 @@ def test_navigate_names_the_shipped_detector_without_a_machine_path(tmp_path: Pa
     monkeypatch.chdir(tmp_path)  # the shipped policy and detector
     assert main(["navigate", "--scenario", "one_box", "--episodes", "1", "--workers", "1"]) == 0
     first = capsys.readouterr().out.splitlines()[0]
-    assert first.startswith("one_box with the shipped detector (edgenavmamba_student_hybrid.onnx): success")
+    assert first.startswith("one_box with the shipped detector (edgenavmamba_student_nossm_stride4.onnx): success")
     assert str(Path(edgenavmamba.__file__).parent) not in first
 
 
 def test_every_command_defaults_to_one_detector() -> None:
     from edgenavmamba.cli import build_parser, predict_parser
     from edgenavmamba.edge import pipeline
-    from edgenavmamba.weights import DEFAULT_DETECTOR, HYBRID_STUDENT_ONNX
+    from edgenavmamba.weights import DEFAULT_DETECTOR, EDGE_STUDENT_ONNX
 
-    assert DEFAULT_DETECTOR == HYBRID_STUDENT_ONNX and pipeline.DEFAULT_DETECTOR == DEFAULT_DETECTOR  # edgenav run
+    assert DEFAULT_DETECTOR == EDGE_STUDENT_ONNX and pipeline.DEFAULT_DETECTOR == DEFAULT_DETECTOR  # edgenav run
     assert build_parser().parse_args(["evaluate", "--data", "d"]).weights == str(DEFAULT_DETECTOR)
     assert predict_parser().parse_args(["--source", "s"]).weights == str(DEFAULT_DETECTOR)
     assert build_parser().parse_args(["navigate"]).detector is None  # onnx:DEFAULT_DETECTOR (tests/test_shipped.py)

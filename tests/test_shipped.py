@@ -8,15 +8,17 @@ import numpy as np
 import onnxruntime as ort
 import pytest
 import torch
+import yaml
 
 from edgenavmamba.cli import main
 from edgenavmamba.models import create_detector
 from edgenavmamba.training.module import load_detector_checkpoint
 from edgenavmamba.weights import (
     DEFAULT_DETECTOR,
-    HYBRID_STUDENT_CKPT,
-    HYBRID_STUDENT_INT8,
-    HYBRID_STUDENT_ONNX,
+    EDGE_STUDENT,
+    EDGE_STUDENT_CKPT,
+    EDGE_STUDENT_INT8,
+    EDGE_STUDENT_ONNX,
     STUDENT_CKPT,
     TEACHER_CKPT,
     WEIGHTS_DIR,
@@ -25,7 +27,7 @@ from edgenavmamba.weights import (
 )
 
 SCENARIOS = ("one_box", "two_boxes", "three_boxes")
-DETECTORS = (HYBRID_STUDENT_ONNX, HYBRID_STUDENT_CKPT, HYBRID_STUDENT_INT8, STUDENT_CKPT, TEACHER_CKPT)
+DETECTORS = (EDGE_STUDENT_ONNX, EDGE_STUDENT_CKPT, EDGE_STUDENT_INT8, STUDENT_CKPT, TEACHER_CKPT)
 
 
 @pytest.fixture(scope="module")
@@ -39,6 +41,13 @@ def small_set(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return data
 
 
+def test_the_edge_recipe_trains_the_shipped_edge_students_variant() -> None:
+    from edgenavmamba.cli import CONFIG_DIR
+
+    config = yaml.safe_load((CONFIG_DIR / "edge_student.yaml").read_text())
+    assert config["model"]["init_args"]["model"] == EDGE_STUDENT  # edgenav fit --config configs/edge_student.yaml
+
+
 def test_the_zoo_is_what_the_default_paths_need() -> None:
     policies = {p.name for s in SCENARIOS for p in (policy_zip(s), policy_onnx(s))}
     detectors = {p.name for p in DETECTORS} | {f"{p.name}.json" for p in DETECTORS}
@@ -49,26 +58,26 @@ def test_the_zoo_is_what_the_default_paths_need() -> None:
 
 
 def test_every_shipped_detector_has_a_card_naming_its_variant() -> None:
-    variants = {HYBRID_STUDENT_ONNX: "edgenavmamba_student_hybrid", HYBRID_STUDENT_CKPT: "edgenavmamba_student_hybrid",
-                HYBRID_STUDENT_INT8: "edgenavmamba_student_hybrid", STUDENT_CKPT: "edgenavmamba_student",
+    variants = {EDGE_STUDENT_ONNX: EDGE_STUDENT, EDGE_STUDENT_CKPT: EDGE_STUDENT,
+                EDGE_STUDENT_INT8: EDGE_STUDENT, STUDENT_CKPT: "edgenavmamba_student",
                 TEACHER_CKPT: "edgenavmamba_teacher"}  # fmt: skip
     for path, variant in variants.items():
         card = json.loads(path.with_name(path.name + ".json").read_text())
         assert card["variant"] == variant and card["classes"] == ["red", "blue", "black"]
         assert card["input"]["shape"] == [1, 3, 224, 224]
         assert "-dirty" not in card["git_commit"], f"{path.name}: exported from a clean commit"
-    for ckpt in (HYBRID_STUDENT_CKPT, STUDENT_CKPT, TEACHER_CKPT):
+    for ckpt in (EDGE_STUDENT_CKPT, STUDENT_CKPT, TEACHER_CKPT):
         assert ckpt.stat().st_size < 12e6, "weights only: no optimizer state"
         module = load_detector_checkpoint(ckpt)  # weights_only=True, strict
         create_detector(module.hparams.model).load_state_dict(module.model.state_dict())
 
 
 def test_the_edge_student_onnx_matches_its_checkpoint() -> None:
-    module = load_detector_checkpoint(HYBRID_STUDENT_CKPT)
+    module = load_detector_checkpoint(EDGE_STUDENT_CKPT)
     image = torch.randn(1, 3, 224, 224, generator=torch.Generator().manual_seed(0))
     with torch.no_grad():
         expected = module.model(image).numpy()
-    session = ort.InferenceSession(str(HYBRID_STUDENT_ONNX), providers=["CPUExecutionProvider"])
+    session = ort.InferenceSession(str(EDGE_STUDENT_ONNX), providers=["CPUExecutionProvider"])
     np.testing.assert_allclose(session.run(None, {"images": image.numpy()})[0], expected, atol=1e-4)
 
 
@@ -99,8 +108,8 @@ def test_each_policy_onnx_chooses_the_actions_of_its_zip(scenario: str) -> None:
 def test_the_edge_student_finds_the_boxes_of_unseen_images(small_set: Path) -> None:
     from edgenavmamba.evaluate import evaluate
 
-    fp32 = evaluate(HYBRID_STUDENT_ONNX, small_set)
-    int8 = evaluate(HYBRID_STUDENT_INT8, small_set)
+    fp32 = evaluate(EDGE_STUDENT_ONNX, small_set)
+    int8 = evaluate(EDGE_STUDENT_INT8, small_set)
     assert fp32["images"] == 24
     assert fp32["map50"] >= 0.85 and fp32["map50_95"] >= 0.6, fp32
     # int8 of the backbone, the head float: within 0.01 of fp32 on the 550 test images; 24 images are noisier.
@@ -128,7 +137,7 @@ def test_navigate_defaults_to_the_shipped_student(tmp_path: Path, monkeypatch, c
     assert main(["navigate", "--scenario", "three_boxes", "--episodes", "1", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["detector"] == f"onnx:{DEFAULT_DETECTOR}" and result["episodes"] == 1
-    assert DEFAULT_DETECTOR == HYBRID_STUDENT_ONNX  # the edge runtime's default too (edgenav run)
+    assert DEFAULT_DETECTOR == EDGE_STUDENT_ONNX  # the edge runtime's default too (edgenav run)
 
 
 def test_evaluate_defaults_to_the_shipped_student(small_set: Path, capsys) -> None:

@@ -139,6 +139,9 @@ def test_a_row_names_the_val_score_its_checkpoint_was_chosen_on() -> None:
         ("recipes/study.yaml", "recipe_no_ssm", {"model_kwargs": {"use_ssm": False}}),
         ("ablations/study.yaml", "student_hybrid_seed2", {"model": "edgenavmamba_student_hybrid"}),
         ("ablations/study.yaml", "student_d4", {"model_kwargs": {"d_state": 4, "scan_backend": "fused"}}),
+        ("recipes/study.yaml", "recipe_paper", {"model": "edgenavmamba_student_hybrid"}),  # the variant it ran
+        ("recipes/leads.yaml", "lead_lr_2e-3_seed1", {"model": "edgenavmamba_student_hybrid", "lr": 2e-3}),
+        ("recipes/edge_student_seeds.yaml", "edge_student", {"model": "edgenavmamba_student_hybrid", "lr": 1e-3}),
         ("recipes/leads.yaml", "lead_anchor_shift", {"model_kwargs": {"head_anchor_shift": True}, "lr": 2e-3}),
         ("recipes/leads.yaml", "lead_head_stride_4", {"model_kwargs": {"head_stride": 4}, "lr": 2e-3}),
         ("recipes/leads.yaml", "lead_no_ssm_head_stride_4", {"model_kwargs": {"use_ssm": False, "head_stride": 4}}),

@@ -1,10 +1,10 @@
-# The edge student (edgenavmamba_student_hybrid, what `edgenav run` deploys), trained from labels
-# with the converging recipe at lr 2e-3 (the best of recipes/study.yaml's lr sweep, and 3 seeds at
-# 24 epochs in recipes/leads.yaml): AdamW, weight decay 0.05, 1 warm-up epoch then a per-step cosine
-# to 5%, an EMA of the weights with a ramped decay (validated, checkpointed and exported),
-# box-aware augmentation.
-# 24 epochs take about 55 minutes alone on a 2-core Xeon and 70 on a 2-core AMD EPYC (timed in
-# docs/ablations.md).
+# The edge student (edgenavmamba_student_nossm_stride4, what `edgenav run` deploys), trained from
+# labels with the converging recipe at lr 2e-3 (the best of recipes/study.yaml's lr sweep, and 3
+# seeds at 24 epochs in recipes/leads.yaml): AdamW, weight decay 0.05, 1 warm-up epoch then a
+# per-step cosine to 5%, an EMA of the weights with a ramped decay (validated, checkpointed and
+# exported), box-aware augmentation. The recipe studies ran it on edgenavmamba_student_hybrid,
+# this file's variant until the no-SSM stride-4 student beat it (recipes/leads.yaml).
+# 24 epochs take about 80 minutes alone on a 2-core AMD EPYC (timed in docs/ablations.md).
 #   edgenav fit --config configs/edge_student.yaml
 #   edgenav test --config configs/edge_student.yaml --ckpt_path runs/edge_student/checkpoints/best.ckpt
 seed_everything: 0
@@ -33,7 +33,7 @@ trainer:
 model:
   class_path: edgenavmamba.training.DetectorModule
   init_args:
-    model: edgenavmamba_student_hybrid
+    model: edgenavmamba_student_nossm_stride4
     class_names: [red, blue, black]
     optimizer: adamw
     lr: 2.0e-3

@@ -579,6 +579,7 @@ default_cfgs = generate_default_cfgs(
         "edgenavmamba_student_strided": _cfg(),
         "edgenavmamba_student_edge": _cfg(),
         "edgenavmamba_student_hybrid": _cfg(),
+        "edgenavmamba_student_nossm_stride4": _cfg(),
         "edgenavmamba_student_dense_head": _cfg(),
         "edgenavmamba_tiny": _cfg(),
     }
@@ -638,10 +639,19 @@ def edgenavmamba_student_edge(pretrained: bool = False, **kwargs) -> EdgeNavMamb
 
 @register_model
 def edgenavmamba_student_hybrid(pretrained: bool = False, **kwargs) -> EdgeNavMamba:
-    """The strided student with ELU + 1 and stage 1 conv-only: the edge default
-    (``edgenavmamba/weights/edgenavmamba_student_hybrid.*``; docs/edge.md, "The students")."""
+    """The strided student with ELU + 1 and stage 1 conv-only: the edge default until the
+    no-SSM stride-4 student replaced it (docs/edge.md, "The students")."""
     args = {**_STUDENT, **_HYBRID, **kwargs}
     return _create_edgenavmamba("edgenavmamba_student_hybrid", pretrained, **args)
+
+
+@register_model
+def edgenavmamba_student_nossm_stride4(pretrained: bool = False, **kwargs) -> EdgeNavMamba:
+    """The no-SSM student with its head on the stride-4 map: the edge default
+    (``edgenavmamba/weights/edgenavmamba_student_nossm_stride4.*``). At 24 epochs it beats every SSM
+    student on test mAP over 3 seeds, and is faster (docs/ablations.md, "The leads at 24 epochs")."""
+    args = {**_STUDENT, "use_ssm": False, "head_stride": 4, **kwargs}
+    return _create_edgenavmamba("edgenavmamba_student_nossm_stride4", pretrained, **args)
 
 
 @register_model

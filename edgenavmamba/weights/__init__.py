@@ -13,10 +13,12 @@ def detector_files(name: str) -> tuple[Path, Path, Path]:
     return WEIGHTS_DIR / f"{name}.onnx", WEIGHTS_DIR / f"{name}.ckpt", WEIGHTS_DIR / f"{name}_int8.onnx"
 
 
-#: The edge student (conv-only stage 1, strided ELU + 1 scans after): fp32, checkpoint and int8.
-HYBRID_STUDENT_ONNX, HYBRID_STUDENT_CKPT, HYBRID_STUDENT_INT8 = detector_files("edgenavmamba_student_hybrid")
+#: The edge student's variant: the student without its SSM branch, the head on the stride-4 map.
+EDGE_STUDENT = "edgenavmamba_student_nossm_stride4"
+#: The edge student's fp32 ONNX, weights-only checkpoint and int8 ONNX.
+EDGE_STUDENT_ONNX, EDGE_STUDENT_CKPT, EDGE_STUDENT_INT8 = detector_files(EDGE_STUDENT)
 #: The detector every command uses by default (run, navigate, evaluate, predict, bench): the edge student.
-DEFAULT_DETECTOR = HYBRID_STUDENT_ONNX
+DEFAULT_DETECTOR = EDGE_STUDENT_ONNX
 #: The paper's student and the teacher, as weights-only checkpoints (``edgenav export`` makes ONNX).
 STUDENT_CKPT = WEIGHTS_DIR / "edgenavmamba_student.ckpt"
 TEACHER_CKPT = WEIGHTS_DIR / "edgenavmamba_teacher.ckpt"

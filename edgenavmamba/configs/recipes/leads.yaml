@@ -4,7 +4,9 @@
 # student ships the best of them on val), the no-SSM edge student at that rate, the head whose
 # cells may move their anchor point, or that predicts on the stride-4 grid (for the slivers the
 # frame cuts), and that head on the no-SSM network (which wins back its cost). Selected on val,
-# scored on the held-out test split. The rows pin lr 2e-3, so their records hold if the default moves.
+# scored on the held-out test split. The rows pin lr 2e-3 and edgenavmamba_student_hybrid (the
+# variant edge_student.yaml named then), so their records hold when the defaults move. The no-SSM
+# stride-4 rows train edgenavmamba_student_nossm_stride4's architecture, the edge student since.
 #   edgenav ablate --config recipes/leads.yaml --out benchmarks/results/recipe_leads.json --plot ''
 #   edgenav ablate --config recipes/leads.yaml --only lead_lr_2e-3 --out ...
 # Each run resumes from runs/NAME/checkpoints/last.ckpt; a run with max_epochs done is skipped.
@@ -16,28 +18,28 @@ latency_repeats: 50
 runs:
   - name: lead_lr_2e-3  # the best 6-epoch row: AdamW at 2e-3 in place of 1e-3
     configs: [edge_student.yaml]
-    overrides: {model.init_args.lr: 2.0e-3}
+    overrides: &hybrid {model.init_args.model: edgenavmamba_student_hybrid, model.init_args.lr: 2.0e-3}
   - name: lead_lr_2e-3  # its spread, and the seed to ship (the best on val)
     configs: [edge_student.yaml]
-    overrides: {model.init_args.lr: 2.0e-3}
+    overrides: *hybrid
     seeds: [1, 2]  # lead_lr_2e-3_seed1, lead_lr_2e-3_seed2
   - name: lead_no_ssm  # the design card's ablation: no SSM branch, every block conv-only
     configs: [edge_student.yaml]
-    overrides: {model.init_args.lr: 2.0e-3, model.init_args.model_kwargs: {use_ssm: false}}
+    overrides: {<<: *hybrid, model.init_args.model_kwargs: {use_ssm: false}}
   - name: lead_no_ssm  # its spread at seeds 1 and 2: does the SSM branch pay at convergence?
     configs: [edge_student.yaml]
-    overrides: {model.init_args.lr: 2.0e-3, model.init_args.model_kwargs: {use_ssm: false}}
+    overrides: {<<: *hybrid, model.init_args.model_kwargs: {use_ssm: false}}
     seeds: [1, 2]  # lead_no_ssm_seed1, lead_no_ssm_seed2
   - name: lead_anchor_shift  # each head cell may move its anchor point by up to a cell (DetectionHead)
     configs: [edge_student.yaml]
-    overrides: {model.init_args.lr: 2.0e-3, model.init_args.model_kwargs: {head_anchor_shift: true}}
+    overrides: {<<: *hybrid, model.init_args.model_kwargs: {head_anchor_shift: true}}
   - name: lead_head_stride_4  # the head on the stride-4 grid: cell centres 2 px from the frame (DetectionHead)
     configs: [edge_student.yaml]
-    overrides: {model.init_args.lr: 2.0e-3, model.init_args.model_kwargs: {head_stride: 4}}
+    overrides: {<<: *hybrid, model.init_args.model_kwargs: {head_stride: 4}}
   - name: lead_no_ssm_head_stride_4  # both: the stride-4 head on the conv-only network
     configs: [edge_student.yaml]
-    overrides: {model.init_args.lr: 2.0e-3, model.init_args.model_kwargs: {use_ssm: false, head_stride: 4}}
+    overrides: {<<: *hybrid, model.init_args.model_kwargs: {use_ssm: false, head_stride: 4}}
   - name: lead_no_ssm_head_stride_4  # its spread at seeds 1 and 2: the best seed-0 lead on val
     configs: [edge_student.yaml]
-    overrides: {model.init_args.lr: 2.0e-3, model.init_args.model_kwargs: {use_ssm: false, head_stride: 4}}
+    overrides: {<<: *hybrid, model.init_args.model_kwargs: {use_ssm: false, head_stride: 4}}
     seeds: [1, 2]  # lead_no_ssm_head_stride_4_seed1, lead_no_ssm_head_stride_4_seed2
