@@ -380,9 +380,12 @@ TRAIN_STEPS_PER_EPOCH = 138  # the default generated set: 4,400 train images at 
 SIDES = ("0-16px", "16-32px", "32-64px", ">64px")
 
 
-def detector_accuracy_table() -> str | None:
+def _detector_accuracy_table(name: str) -> Callable[[], str | None]:
     """Each detector on each split it may be scored on: mAP and recall by box side."""
-    record = _load("detector_accuracy")
+    return lambda: _detector_accuracy_rows(_load(name))
+
+
+def _detector_accuracy_rows(record: dict | None) -> str | None:
     if record is None:
         return None
     body = [
@@ -748,7 +751,8 @@ TABLES: dict[str, Callable[[], str | None]] = {
     "shipped_edge": _shipped_table("shipped_edge_weights", "edge_student", "edgenavmamba_student_nossm_stride4"),
     "shipped_hybrid": _shipped_table("shipped_hybrid_weights", "hybrid_student", "edgenavmamba_student_hybrid"),
     "detection": detection_table,
-    "detector_accuracy": detector_accuracy_table,
+    "detector_accuracy": _detector_accuracy_table("detector_accuracy"),
+    "detector_accuracy_seed7": _detector_accuracy_table("detector_accuracy_seed7"),
     "recipes": _recipes_table("recipes", {**HYBRID, "model.init_args.lr": 1e-3}, "the hybrid at lr 1e-3"),
     "recipe_leads": _recipes_table("recipe_leads", {**HYBRID, "model.init_args.lr": 2e-3}, "the hybrid at lr 2e-3"),
     "edge_student_seeds": edge_student_seeds_table,
