@@ -8,12 +8,12 @@
 
 Each checkpoint is rebuilt as the registered variant it ships as (its weights must load strictly
 into it, whatever variant and ``model_kwargs`` it was trained as), so every shipped file loads into
-the variant its card names. Exports each detector given to its shipped files (the edge student: ONNX and a weights-only
-checkpoint; the paper's student and the teacher: the checkpoint), each with its model card,
-evaluates the ONNX file and the checkpoint on the val split (``--test``: each checkpoint on the
-test split too, recorded on its card), and moves the files into ``edgenavmamba/weights/`` only
-when the two mAPs agree within 0.005 (else exit 1, nothing shipped). The figures go to
-``benchmarks/results/shipped_weights.json`` (or ``--out``).
+the variant its card names. Exports each detector given to its shipped files (the edge student:
+ONNX and a weights-only checkpoint; the paper's student and the teacher: the checkpoint), each
+with its model card, evaluates the ONNX file and the checkpoint on the val split (``--test``: each
+checkpoint on the test split too, recorded on its card), and moves the files into
+``edgenavmamba/weights/`` only when the two mAPs agree within 0.005 (else exit 1, nothing
+shipped). The figures go to ``benchmarks/results/shipped_weights.json`` (or ``--out``).
 """
 
 from __future__ import annotations

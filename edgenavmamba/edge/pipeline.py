@@ -201,7 +201,7 @@ class EdgePipeline:
 # edgenav run
 # --------------------------------------------------------------------------------------------
 # DEFAULT_DETECTOR (edgenavmamba.weights), the edge student: above the paper's student on test mAP
-# at under a quarter of its latency (docs/edge.md, "The students"); every command's default.
+# at under half its latency (docs/edge.md, "The students"); every command's default.
 DEFAULT_POLICY = policy_onnx("three_boxes")
 
 
