@@ -137,10 +137,11 @@ def _run_info(args: argparse.Namespace) -> int:
         rows = [p.to_dict() for p in profiles]
         print(json.dumps(rows[0] if args.name else rows, indent=2))
         return 0
-    print(f"{'model':32s} {'params':>10s} {'size MB':>8s} {'GMACs':>7s} {'GMACs+scan':>11s}")
+    width = max(len("model"), *(len(p.name) for p in profiles))
+    print(f"{'model':{width}s} {'params':>10s} {'size MB':>8s} {'GMACs':>7s} {'GMACs+scan':>11s}")
     for p in profiles:
         gmacs, gmacs_scan = p.macs_no_scan / 1e9, p.macs_with_scan / 1e9
-        print(f"{p.name:32s} {p.params:>10,d} {p.size_mb:>8.2f} {gmacs:>7.3f} {gmacs_scan:>11.3f}")
+        print(f"{p.name:{width}s} {p.params:>10,d} {p.size_mb:>8.2f} {gmacs:>7.3f} {gmacs_scan:>11.3f}")
     print(f"at {args.img_size}x{args.img_size}; GMACs without the scan (the paper's convention), then with it")
     return 0
 

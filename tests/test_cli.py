@@ -34,6 +34,8 @@ def test_info_table_lists_every_variant(capsys: pytest.CaptureFixture[str]) -> N
     assert main(["info", "--img-size", "64"]) == 0
     out = capsys.readouterr().out
     assert "edgenavmamba_student_unshared" in out and "edgenavmamba_teacher" in out
+    header, *rows = out.splitlines()[:-1]
+    assert len({len(row) for row in [header, *rows]}) == 1  # the columns line up, the longest name too
 
 
 def test_unknown_model_is_a_one_line_error(capsys: pytest.CaptureFixture[str]) -> None:
