@@ -43,3 +43,7 @@ runs:
     configs: [edge_student.yaml]
     overrides: {<<: *hybrid, model.init_args.model_kwargs: {use_ssm: false, head_stride: 4}}
     seeds: [1, 2]  # lead_no_ssm_head_stride_4_seed1, lead_no_ssm_head_stride_4_seed2
+  - name: lead_head_stride_4  # its spread at seeds 1 and 2: does the SSM branch pay with the stride-4 head?
+    configs: [edge_student.yaml]
+    overrides: {<<: *hybrid, model.init_args.model_kwargs: {head_stride: 4}}
+    seeds: [1, 2]  # lead_head_stride_4_seed1, lead_head_stride_4_seed2

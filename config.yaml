@@ -1,0 +1,85 @@
+# lightning.pytorch==2.6.6
+seed_everything: 0
+trainer:
+  accelerator: auto
+  strategy: auto
+  devices: 1
+  num_nodes: 1
+  precision: null
+  logger: false
+  callbacks: null
+  fast_dev_run: false
+  max_epochs: 1
+  min_epochs: null
+  max_steps: -1
+  min_steps: null
+  max_time: null
+  limit_train_batches: 60
+  limit_val_batches: 0
+  limit_test_batches: null
+  limit_predict_batches: null
+  overfit_batches: 0.0
+  val_check_interval: null
+  check_val_every_n_epoch: 1
+  num_sanity_val_steps: null
+  log_every_n_steps: 10
+  enable_checkpointing: false
+  enable_progress_bar: false
+  enable_model_summary: null
+  accumulate_grad_batches: 1
+  gradient_clip_val: null
+  gradient_clip_algorithm: null
+  deterministic: null
+  benchmark: null
+  inference_mode: true
+  use_distributed_sampler: true
+  profiler: null
+  detect_anomaly: false
+  barebones: false
+  plugins: null
+  sync_batchnorm: false
+  reload_dataloaders_every_n_epochs: 0
+  default_root_dir: null
+  enable_autolog_hparams: true
+  model_registry: null
+model:
+  class_path: edgenavmamba.training.DetectorModule
+  init_args:
+    model: edgenavmamba_student_nossm_stride4
+    model_kwargs: null
+    class_names:
+    - red
+    - blue
+    - black
+    lr: 0.002
+    lr_patience: 3
+    lr_factor: 0.5
+    conf_threshold: 0.25
+    nms_iou: 0.45
+    eval_conf_threshold: 0.001
+    box_weight: 5.0
+    obj_weight: 1.0
+    cls_weight: 1.0
+    optimizer: adamw
+    weight_decay: 0.05
+    momentum: 0.937
+    lr_schedule: cosine
+    warmup_epochs: 1.0
+    min_lr_ratio: 0.05
+    assigner: centre
+    box_loss: giou
+data:
+  class_path: edgenavmamba.data.datamodule.YoloDataModule
+  init_args:
+    data: data/shapes
+    image_size: 224
+    batch_size: 32
+    num_workers: 2
+    augment: true
+    mosaic: 0.0
+    skip_invalid: false
+    seed: 0
+optimizer: null
+lr_scheduler: null
+ckpt_path: null
+weights_only: null
