@@ -128,6 +128,34 @@ def test_mosaic_training_samples_repeat_with_the_seed(shapes: Path) -> None:
         YoloDataModule(shapes, mosaic=1.5)
 
 
+def epoch_batches(shapes: Path, epoch: int, num_workers: int) -> list:
+    """The training loader's batches at ``epoch``, from a fresh data module (as a resumed run has)."""
+    module = YoloDataModule(shapes, image_size=SIZE, batch_size=3, mosaic=0.5, num_workers=num_workers, seed=5)
+    module.setup("fit")
+    loader = module.train_dataloader()
+    loader.sampler.set_epoch(epoch)  # what Lightning's fit loop calls at each epoch's start
+    torch.manual_seed(epoch + 100)  # the main process's generator must not matter
+    return list(loader)
+
+
+def test_the_training_stream_depends_on_seed_and_epoch_alone(shapes: Path) -> None:
+    first = epoch_batches(shapes, 1, num_workers=0)
+    assert len(first) == 3  # 8 train images in batches of 3
+    again, with_workers, other_epoch = (
+        epoch_batches(shapes, 1, 0),
+        epoch_batches(shapes, 1, 2),
+        epoch_batches(shapes, 2, 0),
+    )
+    for batches in (again, with_workers):  # a resumed run, and one with other loader processes
+        for (images_a, targets_a), (images_b, targets_b) in zip(first, batches, strict=True):
+            assert torch.equal(images_a, images_b)
+            for a, b in zip(targets_a, targets_b, strict=True):
+                assert torch.equal(a["boxes"], b["boxes"]) and torch.equal(a["labels"], b["labels"])
+    assert not torch.equal(first[0][0], other_epoch[0][0])  # a new epoch: a new order and new draws
+    keys = list(datamodule.EpochSeededSampler(8, seed=5))
+    assert sorted(index for index, _ in keys) == list(range(8))
+
+
 # --------------------------------------------------------------------------------------------
 # The held-out test split
 # --------------------------------------------------------------------------------------------

@@ -282,6 +282,8 @@ def test_ddp_with_two_cpu_processes_and_gloo(shapes: Path, tmp_path: Path) -> No
 
 @pytest.mark.slow
 def test_sigkill_mid_epoch_then_resume_ends_like_an_uninterrupted_run(shapes: Path, tmp_path: Path) -> None:
+    """The edge recipe (EMA, per-step cosine, augmentation), killed mid-epoch and resumed from
+    ``last.ckpt``: the same val loss as an uninterrupted run (EpochSeededSampler)."""
     import csv
     import shutil
     import signal
@@ -289,13 +291,13 @@ def test_sigkill_mid_epoch_then_resume_ends_like_an_uninterrupted_run(shapes: Pa
     import time
 
     def command(*extra: str) -> list[str]:
-        args = [shutil.which("edgenav"), "fit", "--config", "teacher.yaml", *tiny_args(shapes)]
+        args = [shutil.which("edgenav"), "fit", "--config", "edge_student.yaml", *tiny_args(shapes)]
         args[args.index("--data.init_args.batch_size") + 1] = "2"
         return [*args, "--trainer.max_epochs", "4", "--trainer.limit_val_batches", "2", *extra]
 
     def final_val_loss(run: Path) -> tuple[float, int]:
         """The last run's last val/loss and epoch."""
-        logs = sorted((run / "runs/teacher").glob("version_*/metrics.csv"), key=lambda p: int(p.parent.name[8:]))
+        logs = sorted((run / "runs/edge_student").glob("version_*/metrics.csv"), key=lambda p: int(p.parent.name[8:]))
         rows = [r for r in csv.DictReader(logs[-1].open()) if r.get("val/loss")]
         return float(rows[-1]["val/loss"]), int(rows[-1]["epoch"])
 
@@ -304,7 +306,7 @@ def test_sigkill_mid_epoch_then_resume_ends_like_an_uninterrupted_run(shapes: Pa
     subprocess.run(command(), cwd=clean, check=True, capture_output=True, timeout=600)
 
     process = subprocess.Popen(command(), cwd=killed, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    last = killed / "runs/teacher/checkpoints/last.ckpt"
+    last = killed / "runs/edge_student/checkpoints/last.ckpt"
     deadline = time.time() + 300
     while not last.exists() and time.time() < deadline and process.poll() is None:
         time.sleep(0.02)
@@ -318,4 +320,4 @@ def test_sigkill_mid_epoch_then_resume_ends_like_an_uninterrupted_run(shapes: Pa
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     (a, epoch_a), (b, epoch_b) = final_val_loss(clean), final_val_loss(killed)
     assert epoch_a == epoch_b == 3
-    assert abs(a - b) <= 0.15 * abs(a), (a, b)
+    assert abs(a - b) <= 1e-6 * abs(a), (a, b)  # the same data stream: the same run

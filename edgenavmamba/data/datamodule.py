@@ -20,7 +20,7 @@ from pathlib import Path
 import lightning.pytorch as pl
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import DataLoader, Dataset, Sampler
 
 from edgenavmamba.data.yolo import (
     OPTIONAL_SPLITS,
@@ -61,7 +61,7 @@ class Augment:
     brightness, contrast and saturation, but no hue shift: red must stay red. Boxes travel as
     ``tv_tensors.BoundingBoxes``, are clamped to the frame (a box cut by the edge keeps its visible
     part, as the labels do) and dropped when a side falls under ``min_side_px``. The random draws
-    come from torch's generator, which the loader seeds per worker: the same seed repeats a run.
+    come from torch's global generator, which :class:`YoloDetectionDataset` seeds per sample.
     """
 
     def __init__(
@@ -139,8 +139,39 @@ class Mosaic:
         return np.ascontiguousarray(crop), boxes_out, np.concatenate(labels)[keep]
 
 
+class EpochSeededSampler(Sampler[tuple[int, int]]):
+    """Shuffles ``num_samples`` indices and gives each a seed for its augmentations, both drawn from
+    ``(seed, epoch)`` alone.
+
+    So a run resumed at epoch ``k`` sees the images, in the order and with the augmentations, that
+    an uninterrupted run sees there, and the number of loader workers changes nothing. Lightning
+    calls :meth:`set_epoch` at the start of each training epoch. Yields ``(index, sample_seed)``
+    keys for :meth:`YoloDetectionDataset.__getitem__`.
+    """
+
+    def __init__(self, num_samples: int, seed: int = 0) -> None:
+        self.num_samples, self.seed, self.epoch = num_samples, seed, 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return self.num_samples
+
+    def __iter__(self):
+        state = np.random.SeedSequence([self.seed, self.epoch]).generate_state(1, np.uint64)[0]
+        generator = torch.Generator().manual_seed(int(state))
+        order = torch.randperm(self.num_samples, generator=generator).tolist()
+        seeds = torch.randint(0, 2**62, (self.num_samples,), generator=generator).tolist()
+        return iter(zip(order, seeds, strict=True))
+
+
 class YoloDetectionDataset(Dataset):
-    """Images as normalised ``(3, S, S)`` tensors; targets ``{"boxes": (n, 4) xyxy in [0, 1], "labels": (n,)}``."""
+    """Images as normalised ``(3, S, S)`` tensors; targets ``{"boxes": (n, 4) xyxy in [0, 1], "labels": (n,)}``.
+
+    Indexed by an int, or by an ``(index, sample_seed)`` key from :class:`EpochSeededSampler`: the
+    sample's mosaic and augmentation draws then come from that seed, whichever worker loads it.
+    """
 
     def __init__(
         self,
@@ -159,7 +190,16 @@ class YoloDetectionDataset(Dataset):
     def __len__(self) -> int:
         return len(self.samples)
 
-    def __getitem__(self, index: int) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    def __getitem__(self, key: int | tuple[int, int]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        if isinstance(key, tuple):
+            index, sample_seed = key
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(sample_seed)
+                return self.sample(index)
+        return self.sample(key)
+
+    def sample(self, index: int) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """Sample ``index``, augmented (when the set augments) with torch's global generator."""
         if self.mosaic_probability > 0 and torch.rand(()).item() < self.mosaic_probability:
             others = torch.randint(len(self.samples), (3,)).tolist()
             image, boxes, labels = self.mosaic([self.load(i) for i in (index, *others)])
@@ -211,7 +251,9 @@ class YoloDataModule(pl.LightningDataModule):
         mosaic: the share of training images that are a mosaic of four (0 for none), with
             ``augment`` only.
         skip_invalid: leave out files with problems (and report how many) instead of stopping.
-        seed: seeds the augmentations.
+        seed: seeds the training order and augmentations (:class:`EpochSeededSampler`), so a
+            resumed run repeats an uninterrupted one. Under DDP, Lightning's distributed sampler
+            shuffles instead.
     """
 
     def __init__(
@@ -287,14 +329,19 @@ class YoloDataModule(pl.LightningDataModule):
         return {"train": self.train_set, "val": self.val_set, "test": self.test_set}[split]
 
     def _loader(self, dataset: Dataset, shuffle: bool) -> DataLoader:
-        generator = torch.Generator().manual_seed(self.seed)
+        sampler = None
+        # Lightning swaps a custom sampler for a wrapper under DDP that never calls its set_epoch.
+        distributed = self.trainer is not None and self.trainer.world_size > 1
+        if shuffle and not distributed:
+            sampler, shuffle = EpochSeededSampler(len(dataset), self.seed), False
         return DataLoader(
             dataset,
             batch_size=self.batch_size,
             shuffle=shuffle,
+            sampler=sampler,
             num_workers=self.num_workers,
             collate_fn=collate_detections,
-            generator=generator,
+            generator=torch.Generator().manual_seed(self.seed),
             persistent_workers=self.num_workers > 0,
         )
 
