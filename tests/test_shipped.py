@@ -164,3 +164,19 @@ def test_the_misses_benchmark_counts_what_evaluate_misses(small_set: Path, tmp_p
     assert sum(summary["deployed"]["by_cause"].values()) == summary["deployed"]["missed"]
     if summary["any_confidence"]["missed"]:
         assert misses_module.draw_grid(misses, size, tmp_path / "misses.png").read_bytes().startswith(b"\x89PNG")
+
+
+def test_the_nms_sweep_at_the_deployed_threshold_scores_what_evaluate_scores(small_set: Path) -> None:
+    import importlib.util
+
+    from edgenavmamba.evaluate import evaluate
+
+    spec = importlib.util.spec_from_file_location("nms_sweep", Path(__file__).parents[1] / "benchmarks/nms_sweep.py")
+    sweep = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(sweep)
+    outputs, targets = sweep.predictions_on(DEFAULT_DETECTOR, str(small_set), "val")
+    at_deployed = sweep.score(outputs, targets, 0.45)
+    reference = evaluate(DEFAULT_DETECTOR, small_set)
+    assert at_deployed["map50"] == round(reference["map50"], 4)
+    assert at_deployed["map50_95"] == round(reference["map50_95"], 4)
+    assert sweep.score(outputs, targets, 0.95)["map50"] < at_deployed["map50"]  # duplicates kept: the threshold is used
