@@ -110,8 +110,10 @@ def test_the_leads_study_runs_the_shipped_budget_with_one_change_a_row() -> None
 
 def test_the_kd_study_pairs_each_distilled_student_with_the_shipped_teacher() -> None:
     study, _ = load_study("recipes/kd.yaml")
-    first, teacher, *students = study.runs
+    first, teacher, *students, teacher_stride_4 = study.runs
     assert [first.name, teacher.name] == ["teacher_converging", "teacher_edge_recipe"]
+    assert teacher_stride_4.name == "teacher_head_stride_4" and teacher_stride_4.configs == teacher.configs
+    assert teacher_stride_4.overrides == {**teacher.overrides, "model.init_args.model_kwargs": {"head_stride": 4}}
     assert study.split == "test" and not study.navigate
     assert teacher.overrides == {"model.init_args.lr": 2.0e-3} and teacher.max_epochs is None  # edge_student.yaml's
     distilled = [s for s in students if "model.init_args.teacher_checkpoint" in s.overrides]

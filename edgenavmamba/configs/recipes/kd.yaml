@@ -52,3 +52,9 @@ runs:
     overrides:
       model.init_args.lr: 2.0e-3
       model.init_args.teacher_checkpoint: edgenavmamba/weights/edgenavmamba_teacher.ckpt
+  # The teacher with the edge student's stride-4 head (2,493,928 params), at the shipped teacher's
+  # recipe: is it at least as accurate as the edge student on both metrics? About 4 h here; it
+  # resumes across sessions to the same result (EpochSeededSampler).
+  - name: teacher_head_stride_4
+    configs: [teacher.yaml, recipes/converging.yaml]
+    overrides: {model.init_args.lr: 2.0e-3, model.init_args.model_kwargs: {head_stride: 4}}
