@@ -17,12 +17,9 @@ from pathlib import Path
 
 import torch
 from torchmetrics.detection import MeanAveragePrecision
-from tqdm import tqdm
 
-from edgenavmamba.data.datamodule import YoloDetectionDataset
-from edgenavmamba.data.yolo import open_dataset
 from edgenavmamba.errors import EdgeNavError
-from edgenavmamba.evaluate import EVAL_CONF_THRESHOLD, load_predictor
+from edgenavmamba.evaluate import EVAL_CONF_THRESHOLD, open_split, predict_batches
 from edgenavmamba.measure import git_commit, repo_relative, write_results
 from edgenavmamba.models.postprocess import NMS_IOU, decode_detections
 from edgenavmamba.weights import DEFAULT_DETECTOR
@@ -32,17 +29,11 @@ THRESHOLDS = (0.35, 0.45, 0.55, 0.65, 0.75)
 
 def predictions_on(weights: Path, data: str, split: str, batch_size: int = 32) -> tuple[torch.Tensor, list[dict]]:
     """The detector's raw outputs on every image of ``split``, and the targets."""
-    predict, names, size = load_predictor(weights, None)
-    dataset = open_dataset(data, names=names)
-    if split not in dataset.splits:
-        raise EdgeNavError(f"{data}: no {split} split (it has {', '.join(dataset.splits)})")
-    images = YoloDetectionDataset(dataset.splits[split], num_classes=len(dataset.names), image_size=size)
+    predict, _, images = open_split(weights, data, None, split)
     outputs, targets = [], []
-    for start in tqdm(range(0, len(images), batch_size), desc=f"{weights.name} {split}", leave=False):
-        items = [images[i] for i in range(start, min(start + batch_size, len(images)))]
-        with torch.no_grad():
-            outputs.append(predict(torch.stack([image for image, _ in items])))
-        targets.extend(target for _, target in items)
+    for predictions, batch_targets in predict_batches(weights, predict, images, batch_size, f"{weights.name} {split}"):
+        outputs.append(predictions)
+        targets.extend(batch_targets)
     return torch.cat(outputs), targets
 
 

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
 import torch
 from torchmetrics.detection import MeanAveragePrecision
+from tqdm import tqdm
 
 from edgenavmamba.data.datamodule import YoloDetectionDataset
 from edgenavmamba.data.yolo import DatasetError, check_dataset, open_dataset
@@ -166,6 +167,45 @@ def plot_pr_curves(result: dict, out: str | Path) -> Path:
     return out
 
 
+def open_split(
+    weights: str | Path, data: str | Path, image_size: int | None, split: str
+) -> tuple[Callable[[torch.Tensor], torch.Tensor], list[str], YoloDetectionDataset]:
+    """The detector's predict function, the data's class names and one split's images, after the
+    checks that make a wrong pairing a one-line error: the folder is sound, has ``split``, and
+    has the classes the weights were trained on."""
+    predict, weight_names, image_size = load_predictor(Path(weights), image_size)
+    dataset = open_dataset(data, names=weight_names)
+    report = check_dataset(dataset)
+    problems = [p for p in report.problems if "train split" not in p.message]
+    if problems:
+        raise DatasetError(f"{data}: {len(problems)} problem(s), first: {problems[0]} (see edgenav dataset check)")
+    if weight_names is not None and list(weight_names) != list(dataset.names):
+        raise WeightsError(f"{weights}: trained on classes {weight_names}, the data has {dataset.names}")
+    if split not in dataset.splits:
+        raise DatasetError(f"{data}: no {split} split (it has {', '.join(dataset.splits)})")
+    images = YoloDetectionDataset(dataset.splits[split], num_classes=len(dataset.names), image_size=image_size)
+    return predict, list(dataset.names), images
+
+
+def predict_batches(
+    weights: str | Path,
+    predict: Callable[[torch.Tensor], torch.Tensor],
+    images: YoloDetectionDataset,
+    batch_size: int = 16,
+    progress: str | None = None,
+) -> Iterator[tuple[torch.Tensor, list[dict]]]:
+    """The raw predictions and the targets of ``images``, a batch at a time (with a tqdm bar
+    titled ``progress``, when given)."""
+    starts = range(0, len(images), batch_size)
+    for start in tqdm(starts, desc=progress, leave=False, disable=progress is None):
+        items = [images[i] for i in range(start, min(start + batch_size, len(images)))]
+        predictions = predict(torch.stack([image for image, _ in items]))
+        if start == 0:  # a detector of other classes than the data's would fail deep in the metric
+            size = (images.image_size, images.image_size)
+            check_output_layout(weights, [1, *predictions.shape[1:]], size, images.num_classes)
+        yield predictions, [target for _, target in items]
+
+
 def evaluate(
     weights: str | Path,
     data: str | Path,
@@ -180,18 +220,8 @@ def evaluate(
     Recall is counted at the decoding thresholds a deployment uses (confidence 0.25, NMS IoU 0.45):
     a box is found when a detection of its class overlaps it by IoU 0.5.
     """
-    predict, weight_names, image_size = load_predictor(Path(weights), image_size)
-    dataset = open_dataset(data, names=weight_names)
-    report = check_dataset(dataset)
-    problems = [p for p in report.problems if "train split" not in p.message]
-    if problems:
-        raise DatasetError(f"{data}: {len(problems)} problem(s), first: {problems[0]} (see edgenav dataset check)")
-    if weight_names is not None and list(weight_names) != list(dataset.names):
-        raise WeightsError(f"{weights}: trained on classes {weight_names}, the data has {dataset.names}")
-    if split not in dataset.splits:
-        raise DatasetError(f"{data}: no {split} split (it has {', '.join(dataset.splits)})")
-    samples = dataset.splits[split]
-    val = YoloDetectionDataset(samples, num_classes=len(dataset.names), image_size=image_size)
+    predict, names, images = open_split(weights, data, image_size, split)
+    image_size = images.image_size
     metric = MeanAveragePrecision(box_format="xyxy", class_metrics=True, backend="faster_coco_eval")
     metric50 = MeanAveragePrecision(
         box_format="xyxy",
@@ -202,14 +232,8 @@ def evaluate(
     )
     hits: list[torch.Tensor] = []
     all_targets: list[dict] = []
-    for start in range(0, len(val), batch_size):
-        items = [val[i] for i in range(start, min(start + batch_size, len(val)))]
-        images = torch.stack([image for image, _ in items])
-        predictions = predict(images)
-        if start == 0:  # a detector of other classes than the data's would fail deep in the metric
-            check_output_layout(weights, [1, *predictions.shape[1:]], (image_size, image_size), len(dataset.names))
+    for predictions, targets in predict_batches(weights, predict, images, batch_size):
         detections = decode_detections(predictions, EVAL_CONF_THRESHOLD, NMS_IOU)
-        targets = [target for _, target in items]
         metric.update(detections, targets)
         metric50.update(detections, targets)
         deployed = decode_detections(predictions, CONF_THRESHOLD, NMS_IOU)
@@ -218,7 +242,7 @@ def evaluate(
     result, result50 = metric.compute(), metric50.compute()
     classes = result["classes"].reshape(-1).tolist()
     per_class = {
-        dataset.names[int(c)]: {"ap50": float(ap50), "ap50_95": float(ap)}
+        names[int(c)]: {"ap50": float(ap50), "ap50_95": float(ap)}
         for c, ap, ap50 in zip(
             classes,
             result["map_per_class"].reshape(-1).tolist(),
@@ -230,12 +254,12 @@ def evaluate(
         "weights": str(weights),
         "data": str(data),
         "split": split,
-        "images": len(val),
+        "images": len(images),
         "map50": float(result["map_50"]),
         "map50_95": float(result["map"]),
         "per_class": per_class,
         "recall_by_side": recall_by_side(hits, all_targets, image_size),
     }
     if with_pr_curve:
-        report["pr_curve"] = pr_curves(result50, dataset.names)
+        report["pr_curve"] = pr_curves(result50, names)
     return report
