@@ -14,6 +14,7 @@ from edgenavmamba.models.selective_scan import elu_plus_one
 
 VARIANTS = [
     "edgenavmamba_teacher",
+    "edgenavmamba_teacher_stride4",
     "edgenavmamba_student",
     "edgenavmamba_student_nossm",
     "edgenavmamba_student_unshared",
@@ -60,6 +61,16 @@ def test_boxes_are_ordered_corners_around_their_cell() -> None:
 )
 def test_parameter_budget_matches_paper(name: str, low: float, high: float) -> None:
     assert low <= count_params(create_detector(name)) <= high
+
+
+def test_the_stride_4_teacher_is_the_teacher_with_the_edge_students_head_grid() -> None:
+    teacher, stride4 = create_detector("edgenavmamba_teacher"), create_detector("edgenavmamba_teacher_stride4")
+    assert (teacher.head.stride, stride4.head.stride) == (8, 4)
+    assert stride4.head.stride == create_detector("edgenavmamba_student_nossm_stride4").head.stride
+    # the same backbone; the head's extra stride-4 input is the only difference
+    backbone = {k: v.shape for k, v in teacher.state_dict().items() if not k.startswith("head.")}
+    assert backbone == {k: v.shape for k, v in stride4.state_dict().items() if not k.startswith("head.")}
+    assert count_params(stride4) == 2_493_928  # recipes/kd.yaml's teacher_head_stride_4
 
 
 @pytest.mark.parametrize(("name", "paper_macs"), [("edgenavmamba_student", 0.15e9), ("edgenavmamba_teacher", 0.47e9)])

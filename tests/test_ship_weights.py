@@ -22,11 +22,21 @@ def _checkpoint(tmp_path: Path, model: str, model_kwargs: dict) -> tuple[Path, D
     return save_weights_checkpoint(module, tmp_path / "trained.ckpt", {}), module
 
 
-def test_a_checkpoint_trained_with_kwargs_ships_as_the_variant_they_spell(tmp_path: Path) -> None:
-    # how recipes/leads.yaml trained the edge student: the hybrid's config with two model_kwargs
-    path, trained = _checkpoint(tmp_path, "edgenavmamba_student_hybrid", {"use_ssm": False, "head_stride": 4})
-    shipped = SHIP.as_variant(path, EDGE_STUDENT)
-    assert shipped.hparams.model == EDGE_STUDENT and shipped.hparams.model_kwargs == {}
+@pytest.mark.parametrize(
+    ("trained_as", "model_kwargs", "ships_as"),
+    [
+        # how recipes/leads.yaml trained the edge student: the hybrid's config with two model_kwargs
+        ("edgenavmamba_student_hybrid", {"use_ssm": False, "head_stride": 4}, EDGE_STUDENT),
+        # recipes/kd.yaml's teacher_head_stride_4
+        ("edgenavmamba_teacher", {"head_stride": 4}, SHIP.SHIPPED_AS["teacher_stride4"][0]),
+    ],
+)
+def test_a_checkpoint_trained_with_kwargs_ships_as_the_variant_they_spell(
+    tmp_path: Path, trained_as: str, model_kwargs: dict, ships_as: str
+) -> None:
+    path, trained = _checkpoint(tmp_path, trained_as, model_kwargs)
+    shipped = SHIP.as_variant(path, ships_as)
+    assert shipped.hparams.model == ships_as and shipped.hparams.model_kwargs == {}
     image = torch.randn(1, 3, 224, 224, generator=torch.Generator().manual_seed(0))
     with torch.no_grad():
         torch.testing.assert_close(shipped.model(image), trained.model(image), rtol=0, atol=0)

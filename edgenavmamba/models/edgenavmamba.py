@@ -573,6 +573,7 @@ def _cfg(**kwargs) -> dict:
 default_cfgs = generate_default_cfgs(
     {
         "edgenavmamba_teacher": _cfg(),
+        "edgenavmamba_teacher_stride4": _cfg(),
         "edgenavmamba_student": _cfg(),
         "edgenavmamba_student_nossm": _cfg(),
         "edgenavmamba_student_unshared": _cfg(),
@@ -600,6 +601,14 @@ _DENSE_HEAD = dict(**_HYBRID, conv_act="relu", head_conv="dense", head_dim=48)
 def edgenavmamba_teacher(pretrained: bool = False, **kwargs) -> EdgeNavMamba:
     """Teacher: the student's design at twice the width (paper Table II: 2.4M params, 0.47 G)."""
     return _create_edgenavmamba("edgenavmamba_teacher", pretrained, **{**_TEACHER, **kwargs})
+
+
+@register_model
+def edgenavmamba_teacher_stride4(pretrained: bool = False, **kwargs) -> EdgeNavMamba:
+    """The teacher with its head on the stride-4 map, as the edge student's: the teacher for
+    students on that grid (``edgenav ablate --config recipes/kd.yaml --only teacher_head_stride_4``)."""
+    args = {**_TEACHER, "head_stride": 4, **kwargs}
+    return _create_edgenavmamba("edgenavmamba_teacher_stride4", pretrained, **args)
 
 
 @register_model

@@ -54,7 +54,8 @@ runs:
       model.init_args.teacher_checkpoint: edgenavmamba/weights/edgenavmamba_teacher.ckpt
   # The teacher with the edge student's stride-4 head (2,493,928 params), at the shipped teacher's
   # recipe: is it at least as accurate as the edge student on both metrics? About 4 h here; it
-  # resumes across sessions to the same result (EpochSeededSampler).
+  # resumes across sessions to the same result (EpochSeededSampler). Its best checkpoint ships
+  # with benchmarks/ship_weights.py --teacher-stride4, as edgenavmamba_teacher_stride4.
   - name: teacher_head_stride_4
     configs: [teacher.yaml, recipes/converging.yaml]
     overrides: {model.init_args.lr: 2.0e-3, model.init_args.model_kwargs: {head_stride: 4}}
