@@ -272,35 +272,9 @@ class DistillationModule(DetectorModule):
         temperature: float = 2.0,
         lambda_feat: float = 0.25,
         feature_stages: list[int] = [1, 2, 3],  # noqa: B006 (jsonargparse needs a literal)
-        model: str = "edgenavmamba_student",
-        model_kwargs: dict[str, Any] | None = None,
-        class_names: list[str] = list(DEFAULT_CLASSES),  # noqa: B006
-        lr: float = 1e-4,
-        lr_patience: int = 3,
-        lr_factor: float = 0.5,
-        conf_threshold: float = CONF_THRESHOLD,
-        nms_iou: float = NMS_IOU,
-        eval_conf_threshold: float = 0.001,
-        box_weight: float = 5.0,
-        obj_weight: float = 1.0,
-        cls_weight: float = 1.0,
-        optimizer: Optimizer = "adam",
-        weight_decay: float = 0.0,
-        momentum: float = 0.937,
-        lr_schedule: LrSchedule = "plateau",
-        warmup_epochs: float = 0.0,
-        min_lr_ratio: float = 0.05,
-        assigner: Assigner = "centre",
-        box_loss: BoxLoss = "giou",
+        **kwargs: Any,
     ) -> None:
-        super().__init__(  # by name: the student's arguments are the detector's, in any order
-            model=model, model_kwargs=model_kwargs, class_names=class_names, lr=lr, lr_patience=lr_patience,
-            lr_factor=lr_factor, conf_threshold=conf_threshold, nms_iou=nms_iou,
-            eval_conf_threshold=eval_conf_threshold, box_weight=box_weight, obj_weight=obj_weight,
-            cls_weight=cls_weight, optimizer=optimizer, weight_decay=weight_decay, momentum=momentum,
-            lr_schedule=lr_schedule, warmup_epochs=warmup_epochs, min_lr_ratio=min_lr_ratio, assigner=assigner,
-            box_loss=box_loss,
-        )  # fmt: skip
+        super().__init__(**kwargs)  # jsonargparse reads the student's arguments from DetectorModule
         self.save_hyperparameters()
         resolved = resolve_teacher(teacher_checkpoint)
         self.hparams["teacher_checkpoint"] = str(resolved)  # the checkpoint records the teacher it used
