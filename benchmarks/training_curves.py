@@ -21,7 +21,7 @@ import json
 import sys
 from pathlib import Path
 
-from edgenavmamba.measure import atomic_output, git_commit, short_commit, write_results
+from edgenavmamba.measure import git_commit, save_figure, short_commit, write_results
 
 RUNS = Path("runs")
 
@@ -99,11 +99,7 @@ def plot(curves: dict[str, dict], out: Path) -> Path:
     axes.grid(alpha=0.3)
     axes.legend(fontsize=8)
     figure.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_output(out) as tmp:
-        figure.savefig(tmp, format="png")
-    plt.close(figure)
-    return out
+    return save_figure(figure, out)
 
 
 def main() -> int:

@@ -529,7 +529,7 @@ def plot_accuracy_latency(rows: list[dict], out: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from edgenavmamba.measure import atomic_output
+    from edgenavmamba.measure import save_figure
 
     figure, axes = plt.subplots(figsize=(9, 4.8), dpi=120)
     colors = plt.get_cmap("tab20").colors
@@ -552,8 +552,4 @@ def plot_accuracy_latency(rows: list[dict], out: Path) -> Path:
     axes.set_title("Ablations: accuracy against latency (marker area ~ params)")
     axes.grid(alpha=0.3)
     figure.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_output(out) as tmp:
-        figure.savefig(tmp, format="png")
-    plt.close(figure)
-    return out
+    return save_figure(figure, out)

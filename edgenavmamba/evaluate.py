@@ -138,7 +138,7 @@ def plot_pr_curves(result: dict, out: str | Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from edgenavmamba.measure import atomic_output
+    from edgenavmamba.measure import save_figure
 
     curves = result["pr_curve"]
     figure, axes = plt.subplots(figsize=(5.5, 4.5), dpi=120)
@@ -159,12 +159,7 @@ def plot_pr_curves(result: dict, out: str | Path) -> Path:
     axes.set_title(title, fontsize=9)
     axes.legend(title=f"IoU 0.5; dot: confidence {CONF_THRESHOLD}", fontsize=8, title_fontsize=8, loc="lower left")
     figure.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_output(out) as tmp:
-        figure.savefig(tmp, format="png")
-    plt.close(figure)
-    return out
+    return save_figure(figure, out)
 
 
 def open_split(

@@ -213,6 +213,19 @@ def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
         tmp.unlink(missing_ok=True)
 
 
+def save_figure(figure, out: str | os.PathLike) -> Path:
+    """Save a matplotlib figure as PNG through :func:`atomic_output` and close it: a failed
+    save never leaves half a picture over the last good one."""
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_output(out) as tmp:
+        figure.savefig(tmp, format="png")
+    plt.close(figure)
+    return out
+
+
 def write_json_atomic(path: str | os.PathLike, payload: object) -> Path:
     """Write ``payload`` as indented JSON through a temporary file, so a crash never leaves half a file."""
     path = Path(path)

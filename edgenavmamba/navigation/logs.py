@@ -62,6 +62,8 @@ def plot_success_curves(curves: dict[str, list[tuple[int, float]]], out: str | P
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from edgenavmamba.measure import save_figure
+
     fig, ax = plt.subplots(figsize=(6, 3.5), dpi=120)
     for name, curve in curves.items():
         ax.plot([t for t, _ in curve], [100 * s for _, s in curve], label=name.replace("_", " "))
@@ -73,8 +75,4 @@ def plot_success_curves(curves: dict[str, list[tuple[int, float]]], out: str | P
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)
