@@ -482,10 +482,22 @@ def _recipes_rows(record: dict | None, base: dict[str, Any], base_name: str) -> 
 KD_TERMS = (("KL", "model.init_args.lambda_kd"), ("features", "model.init_args.lambda_feat"))
 
 
+#: The no-KD edge students at the KD study's recipe and budget (the leads study's seeds): the
+#: hybrid, the edge student when the first KD rows ran, and the no-SSM stride-4 student shipped now.
+NO_KD_EDGE_STUDENTS = ("lead_lr_2e-3", "lead_no_ssm_head_stride_4")
+
+
+def _detector(row: dict) -> str:
+    """A row's variant, with the knobs it was built with (a leads row trains the hybrid's variant)."""
+    kwargs = row.get("model_kwargs") or {}
+    knobs = ", ".join(f"{k}: {json.dumps(v)}" for k, v in kwargs.items())
+    return f"`{row['variant']}`" + (f" with `{{{knobs}}}`" if knobs else "")
+
+
 def _kd_row(row: dict, label: str, terms: str) -> list[str]:
     """One line of the KD table: a study row's test figures, recall by box side and fitting minutes."""
     minutes = "" if row["train_seconds"] is None else f"{row['train_seconds'] / 60:.0f}"
-    return [label, f"`{row['variant']}`", terms, f"{row['map50']:.3f}", f"{row['map50_95']:.3f}",
+    return [label, _detector(row), terms, f"{row['map50']:.3f}", f"{row['map50_95']:.3f}",
             _recall(row, "0-16px"), _recall(row, "16-32px"), str(row["epochs"]), minutes]  # fmt: skip
 
 
@@ -501,20 +513,23 @@ def kd_table() -> str | None:
         distilled = "model.init_args.teacher_checkpoint" in overrides
         terms = " + ".join(term for term, key in KD_TERMS if overrides.get(key) != 0.0) if distilled else "none"
         body.append(_kd_row(r, r["name"], terms))
-    # The no-KD edge student at the same recipe and budget: the leads study's lr 2e-3 seeds.
+    # The no-KD edge students at the same recipe and budget, from the leads study.
     leads = (_load("recipe_leads") or {}).get("rows", [])
-    seeds = [r for r in leads if re.fullmatch(r"lead_lr_2e-3(_seed\d+)?", r["name"])]
-    same_seed = next((r for r in seeds if r["name"] == "lead_lr_2e-3"), None)
-    if same_seed is not None:  # the distilled edge students' seed
-        body.append(_kd_row(same_seed, f"no KD, the same seed: `{same_seed['name']}`", "none"))
-    if len(seeds) > 1:
-        spread = [_mean_std([r[k] for r in seeds]) for k in ("map50", "map50_95")]
-        body.append([f"no KD: `lead_lr_2e-3`, mean ± std of {len(seeds)} seeds", f"`{seeds[0]['variant']}`", "none",
-                     *spread, "", "", str(seeds[0]["epochs"]), ""])  # fmt: skip
+    found = False
+    for base in NO_KD_EDGE_STUDENTS:
+        seeds = [r for r in leads if re.fullmatch(rf"{re.escape(base)}(_seed\d+)?", r["name"])]
+        found = found or bool(seeds)
+        same_seed = next((r for r in seeds if r["name"] == base), None)
+        if same_seed is not None:  # the distilled edge students' seed
+            body.append(_kd_row(same_seed, f"no KD, the same seed: `{base}`", "none"))
+        if len(seeds) > 1:
+            spread = [_mean_std([r[k] for r in seeds]) for k in ("map50", "map50_95")]
+            body.append([f"no KD: `{base}`, mean ± std of {len(seeds)} seeds", _detector(seeds[0]), "none",
+                         *spread, "", "", str(seeds[0]["epochs"]), ""])  # fmt: skip
     header = ["run", "detector", "KD terms", f"{record['rows'][0].get('split', 'val')} mAP@0.5", "mAP@0.5:0.95"]
     header += ["recall 0-16 px", "recall 16-32 px", "epochs", "train min"]
     note = _not_trained_note(record)
-    if seeds:
+    if found:
         note += "\nThe no-KD edge-student rows come from the leads study, `benchmarks/results/recipe_leads.json`.\n"
     return _table(header, body) + note + _study_provenance(record)
 

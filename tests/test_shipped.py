@@ -21,13 +21,14 @@ from edgenavmamba.weights import (
     EDGE_STUDENT_ONNX,
     STUDENT_CKPT,
     TEACHER_CKPT,
+    TEACHER_STRIDE4_CKPT,
     WEIGHTS_DIR,
     policy_onnx,
     policy_zip,
 )
 
 SCENARIOS = ("one_box", "two_boxes", "three_boxes")
-DETECTORS = (EDGE_STUDENT_ONNX, EDGE_STUDENT_CKPT, EDGE_STUDENT_INT8, STUDENT_CKPT, TEACHER_CKPT)
+DETECTORS = (EDGE_STUDENT_ONNX, EDGE_STUDENT_CKPT, EDGE_STUDENT_INT8, STUDENT_CKPT, TEACHER_CKPT, TEACHER_STRIDE4_CKPT)
 
 
 @pytest.fixture(scope="module")
@@ -60,13 +61,13 @@ def test_the_zoo_is_what_the_default_paths_need() -> None:
 def test_every_shipped_detector_has_a_card_naming_its_variant() -> None:
     variants = {EDGE_STUDENT_ONNX: EDGE_STUDENT, EDGE_STUDENT_CKPT: EDGE_STUDENT,
                 EDGE_STUDENT_INT8: EDGE_STUDENT, STUDENT_CKPT: "edgenavmamba_student",
-                TEACHER_CKPT: "edgenavmamba_teacher"}  # fmt: skip
+                TEACHER_CKPT: "edgenavmamba_teacher", TEACHER_STRIDE4_CKPT: "edgenavmamba_teacher_stride4"}  # fmt: skip
     for path, variant in variants.items():
         card = json.loads(path.with_name(path.name + ".json").read_text())
         assert card["variant"] == variant and card["classes"] == ["red", "blue", "black"]
         assert card["input"]["shape"] == [1, 3, 224, 224]
         assert "-dirty" not in card["git_commit"], f"{path.name}: exported from a clean commit"
-    for ckpt in (EDGE_STUDENT_CKPT, STUDENT_CKPT, TEACHER_CKPT):
+    for ckpt in (EDGE_STUDENT_CKPT, STUDENT_CKPT, TEACHER_CKPT, TEACHER_STRIDE4_CKPT):
         assert ckpt.stat().st_size < 12e6, "weights only: no optimizer state"
         module = load_detector_checkpoint(ckpt)  # weights_only=True, strict
         create_detector(module.hparams.model).load_state_dict(module.model.state_dict())

@@ -9,7 +9,7 @@ import yaml
 
 from edgenavmamba.ablate import check_run_folder, fit_arguments, load_study, run_overlay, selection_score
 from edgenavmamba.errors import EdgeNavError
-from edgenavmamba.weights import TEACHER_CKPT
+from edgenavmamba.weights import TEACHER_CKPT, TEACHER_STRIDE4_CKPT
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -108,22 +108,26 @@ def test_the_leads_study_runs_the_shipped_budget_with_one_change_a_row() -> None
     assert all(r.overrides["model.init_args.model_kwargs"] == {"head_stride": 4} for r in runs[-2:])
 
 
-def test_the_kd_study_pairs_each_distilled_student_with_the_shipped_teacher() -> None:
+def test_the_kd_study_pairs_each_distilled_student_with_the_shipped_teacher_on_its_grid() -> None:
     study, _ = load_study("recipes/kd.yaml")
-    first, teacher, *students, teacher_stride_4 = study.runs
-    assert [first.name, teacher.name] == ["teacher_converging", "teacher_edge_recipe"]
-    assert teacher_stride_4.name == "teacher_head_stride_4" and teacher_stride_4.configs == teacher.configs
+    runs = {r.name: r for r in study.runs}
+    assert [r.name for r in study.runs[:2]] == ["teacher_converging", "teacher_edge_recipe"]
+    teacher, teacher_stride_4 = runs["teacher_edge_recipe"], runs["teacher_head_stride_4"]
+    assert teacher_stride_4.configs == teacher.configs
     assert teacher_stride_4.overrides == {**teacher.overrides, "model.init_args.model_kwargs": {"head_stride": 4}}
     assert study.split == "test" and not study.navigate
     assert teacher.overrides == {"model.init_args.lr": 2.0e-3} and teacher.max_epochs is None  # edge_student.yaml's
+    students = [r for r in study.runs if not r.name.startswith("teacher")]
     distilled = [s for s in students if "model.init_args.teacher_checkpoint" in s.overrides]
     assert [s.name for s in students if s not in distilled] == ["paper_student_no_kd"]
-    shipped_teacher = "edgenavmamba/weights/edgenavmamba_teacher.ckpt"  # teacher_edge_recipe's best, as shipped
-    assert (ROOT / shipped_teacher).resolve() == TEACHER_CKPT.resolve()
+    # Each distils from its grid's shipped teacher: teacher_edge_recipe's or teacher_head_stride_4's best.
+    on_its_grid = {"edgenavmamba_student_nossm_stride4": TEACHER_STRIDE4_CKPT}
     for student in distilled:
-        assert student.overrides["model.init_args.teacher_checkpoint"] == shipped_teacher
+        shipped = on_its_grid.get(student.overrides.get("model.init_args.model"), TEACHER_CKPT)
+        assert (ROOT / student.overrides["model.init_args.teacher_checkpoint"]).resolve() == shipped.resolve()
         assert student.overrides["model.init_args.lr"] == 2.0e-3
         assert student.configs == ["student.yaml", "recipes/converging.yaml"] and student.max_epochs is None
+    assert "edge_student_stride4_kd" in {s.name for s in distilled}  # the edge student, from the teacher on its grid
     no_kd = next(s for s in students if s not in distilled)  # the paper's student at the edge recipe, from labels
     assert no_kd.configs == ["edge_student.yaml"] and no_kd.max_epochs is None
     assert no_kd.overrides == {"model.init_args.model": "edgenavmamba_student", "model.init_args.lr": 2.0e-3}

@@ -229,12 +229,18 @@ def test_cli_errors_are_one_line(shapes: Path, tmp_path: Path, monkeypatch, caps
     assert err.count("\n") == 1 and "Option 'lamda' is not accepted" in err
 
 
-def test_a_fresh_clone_distils_from_the_shipped_teacher(shapes: Path, tmp_path: Path, monkeypatch, caplog) -> None:
+@pytest.mark.parametrize(
+    ("model_kwargs", "shipped_teacher"),
+    [(None, "edgenavmamba_teacher.ckpt"), ({"use_ssm": False, "head_stride": 4}, "edgenavmamba_teacher_stride4.ckpt")],
+)
+def test_a_fresh_clone_distils_from_the_shipped_teacher_on_the_students_grid(
+    model_kwargs: dict | None, shipped_teacher: str, shapes: Path, tmp_path: Path, monkeypatch, caplog
+) -> None:
     monkeypatch.chdir(tmp_path)  # no runs/teacher here
-    args = ["fit", "--config", "student.yaml", *tiny_args(shapes), "--trainer.fast_dev_run", "true"]
+    args = ["fit", "--config", "student.yaml", *tiny_args(shapes, model_kwargs), "--trainer.fast_dev_run", "true"]
     with caplog.at_level("WARNING", logger="edgenavmamba.training.module"):
         assert main(args) == 0
-    assert "distilling from the shipped teacher edgenavmamba_teacher.ckpt" in caplog.text
+    assert f"distilling from the shipped teacher {shipped_teacher}" in caplog.text
 
 
 def test_a_missing_dataset_error_gives_the_command_that_makes_it(tmp_path: Path, monkeypatch, capsys) -> None:

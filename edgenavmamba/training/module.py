@@ -237,15 +237,17 @@ def load_detector_checkpoint(path: str | Path) -> DetectorModule:
 TRAINED_TEACHER = Path("runs/teacher/checkpoints/best.ckpt")
 
 
-def resolve_teacher(path: str | Path) -> Path:
-    """The teacher checkpoint to distil from: ``path``, or the shipped teacher when ``path`` is the
-    default trained-teacher path and no teacher was trained there (a fresh clone)."""
-    from edgenavmamba.weights import TEACHER_CKPT
+def resolve_teacher(path: str | Path, grid_stride: int = 8) -> Path:
+    """The teacher checkpoint to distil from: ``path``, or the shipped teacher on the student's
+    head grid (``grid_stride``) when ``path`` is the default trained-teacher path and no teacher
+    was trained there (a fresh clone)."""
+    from edgenavmamba.weights import SHIPPED_TEACHERS
 
     path = Path(path)
-    if path == TRAINED_TEACHER and not path.is_file() and TEACHER_CKPT.is_file():
-        log.warning("no teacher trained at %s: distilling from the shipped teacher %s", path, TEACHER_CKPT.name)
-        return TEACHER_CKPT
+    shipped = SHIPPED_TEACHERS.get(grid_stride, SHIPPED_TEACHERS[8])
+    if path == TRAINED_TEACHER and not path.is_file() and shipped.is_file():
+        log.warning("no teacher trained at %s: distilling from the shipped teacher %s", path, shipped.name)
+        return shipped
     return path
 
 
@@ -276,7 +278,7 @@ class DistillationModule(DetectorModule):
     ) -> None:
         super().__init__(**kwargs)  # jsonargparse reads the student's arguments from DetectorModule
         self.save_hyperparameters()
-        resolved = resolve_teacher(teacher_checkpoint)
+        resolved = resolve_teacher(teacher_checkpoint, self.model.head.stride)
         self.hparams["teacher_checkpoint"] = str(resolved)  # the checkpoint records the teacher it used
         teacher = load_detector_checkpoint(resolved)
         if list(teacher.class_names) != self.class_names:

@@ -22,6 +22,10 @@ DEFAULT_DETECTOR = EDGE_STUDENT_ONNX
 #: The paper's student and the teacher, as weights-only checkpoints (``edgenav export`` makes ONNX).
 STUDENT_CKPT = WEIGHTS_DIR / "edgenavmamba_student.ckpt"
 TEACHER_CKPT = WEIGHTS_DIR / "edgenavmamba_teacher.ckpt"
+#: The teacher with its head on the edge student's stride-4 grid (weights-only checkpoint).
+TEACHER_STRIDE4_CKPT = WEIGHTS_DIR / "edgenavmamba_teacher_stride4.ckpt"
+#: The shipped teacher for each head grid (stride in pixels): the logit term of KD matches cell for cell.
+SHIPPED_TEACHERS = {8: TEACHER_CKPT, 4: TEACHER_STRIDE4_CKPT}
 
 
 #: The shipped policy that plays each scenario: one policy, trained on three boxes, plays all three

@@ -59,3 +59,13 @@ runs:
   - name: teacher_head_stride_4
     configs: [teacher.yaml, recipes/converging.yaml]
     overrides: {model.init_args.lr: 2.0e-3, model.init_args.model_kwargs: {head_stride: 4}}
+  # The edge student (edgenavmamba_student_nossm_stride4) distilled from the teacher on its grid
+  # (teacher_head_stride_4's best, as shipped), both KD terms, at the edge recipe and budget. Its
+  # no-KD counterparts are recipes/leads.yaml's three lead_no_ssm_head_stride_4 seeds. A KD epoch
+  # costs about twice a no-KD one (the teacher's forward pass), so it takes about 2.7 h here.
+  - name: edge_student_stride4_kd
+    configs: [student.yaml, recipes/converging.yaml]
+    overrides:
+      model.init_args.model: edgenavmamba_student_nossm_stride4
+      model.init_args.lr: 2.0e-3
+      model.init_args.teacher_checkpoint: edgenavmamba/weights/edgenavmamba_teacher_stride4.ckpt
