@@ -18,8 +18,12 @@ import tempfile
 import time
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:  # matplotlib loads only when a figure is saved
+    from matplotlib.figure import Figure
 
 
 def latency_stats(fn: Callable[[], object], repeats: int = 50, warmup: int = 5) -> dict[str, float]:
@@ -213,7 +217,7 @@ def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
         tmp.unlink(missing_ok=True)
 
 
-def save_figure(figure, out: str | os.PathLike) -> Path:
+def save_figure(figure: Figure, out: str | os.PathLike) -> Path:
     """Save a matplotlib figure as PNG through :func:`atomic_output` and close it: a failed
     save never leaves half a picture over the last good one."""
     import matplotlib.pyplot as plt
