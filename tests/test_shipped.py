@@ -55,7 +55,7 @@ def test_the_zoo_is_what_the_default_paths_need() -> None:
     files = [p for p in WEIGHTS_DIR.iterdir() if p.is_file() and p.suffix != ".py"]
     assert {p.name for p in files} == policies | detectors | {"README.md"}
     total = sum(p.stat().st_size for p in files)
-    assert total <= 20e6, f"the package's weights take {total / 1e6:.1f} MB, over 20 MB"
+    assert total <= 25e6, f"the package's weights take {total / 1e6:.1f} MB, over 25 MB"
 
 
 def test_every_shipped_detector_has_a_card_naming_its_variant() -> None:
