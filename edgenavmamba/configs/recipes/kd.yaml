@@ -1,15 +1,19 @@
 # KD at convergence: a teacher trained with the edge student's recipe and budget
-# (configs/edge_student.yaml: AdamW 2e-3, 24 epochs), then the edge student
+# (configs/edge_student.yaml: AdamW 2e-3, 24 epochs), then the edge student of the time
 # (edgenavmamba_student_hybrid) distilled from it with that same recipe and budget, with both KD
 # terms and with each alone. The no-KD edge student at the same recipe, budget and seed is
 # recipes/leads.yaml's lead_lr_2e-3 (seed 0); its three seeds give the spread a KD gain must
-# beat. Last, the paper's student from labels and distilled the same way: the better of the two
-# on val ships as edgenavmamba_student. Rows are scored on the held-out test split.
-# The students distil from the shipped teacher file (teacher_edge_recipe's best checkpoint, stored
-# as float16 with the same val mAP), so they need no teacher run on the machine:
+# beat. Next, the paper's student from labels and distilled the same way: the better of the two
+# on val ships as edgenavmamba_student. Then the teacher on the stride-4 grid of the edge student
+# shipped since (edgenavmamba_student_nossm_stride4), and that student distilled from it; its
+# no-KD seeds are recipes/leads.yaml's lead_no_ssm_head_stride_4. Rows are scored on the
+# held-out test split.
+# The students distil from a shipped teacher file (teacher_edge_recipe's or teacher_head_stride_4's
+# best checkpoint, stored as float16 with the same val mAP), so they need no teacher run here:
 #   edgenav ablate --config recipes/kd.yaml --out benchmarks/results/kd.json --plot '' \
-#     --only edge_student_kd edge_student_kd_logits edge_student_kd_features paper_student_no_kd paper_student_kd
-# The whole study, the two teachers first (about 4.5 h of them here):
+#     --only edge_student_kd edge_student_kd_logits edge_student_kd_features paper_student_no_kd paper_student_kd \
+#            edge_student_stride4_kd
+# The whole study, in file order (its three teachers take about 8.5 h here):
 #   edgenav ablate --config recipes/kd.yaml --out benchmarks/results/kd.json --plot ''
 # Each run resumes from runs/NAME/checkpoints/last.ckpt; a run with max_epochs done is skipped.
 data: data/shapes
