@@ -119,16 +119,27 @@ def test_the_kd_study_pairs_each_distilled_student_with_the_shipped_teacher_on_i
     assert teacher.overrides == {"model.init_args.lr": 2.0e-3} and teacher.max_epochs is None  # edge_student.yaml's
     students = [r for r in study.runs if not r.name.startswith("teacher")]
     distilled = [s for s in students if "model.init_args.teacher_checkpoint" in s.overrides]
-    assert [s.name for s in students if s not in distilled] == ["paper_student_no_kd"]
+    assert [s.name for s in students if s not in distilled] == [
+        "paper_student_no_kd",
+        "edge_student_stride4_no_kd_10_epochs",
+    ]
     # Each distils from its grid's shipped teacher: teacher_edge_recipe's or teacher_head_stride_4's best.
     on_its_grid = {"edgenavmamba_student_nossm_stride4": TEACHER_STRIDE4_CKPT}
     for student in distilled:
         shipped = on_its_grid.get(student.overrides.get("model.init_args.model"), TEACHER_CKPT)
         assert (ROOT / student.overrides["model.init_args.teacher_checkpoint"]).resolve() == shipped.resolve()
         assert student.overrides["model.init_args.lr"] == 2.0e-3
-        assert student.configs == ["student.yaml", "recipes/converging.yaml"] and student.max_epochs is None
+        assert student.configs == ["student.yaml", "recipes/converging.yaml"] and student.max_epochs in (None, 10)
     assert "edge_student_stride4_kd" in {s.name for s in distilled}  # the edge student, from the teacher on its grid
-    no_kd = next(s for s in students if s not in distilled)  # the paper's student at the edge recipe, from labels
+    # The 10-epoch rows (KD within the student budget, and which term) share one budget with a no-KD row.
+    short = [s for s in students if s.max_epochs == 10]
+    assert {s.name for s in short} == {
+        "edge_student_stride4_kd_10_epochs", "edge_student_stride4_kd_10_epochs_seed1",
+        "edge_student_stride4_kd_10_epochs_seed2", "edge_student_stride4_kd_logits",
+        "edge_student_stride4_kd_features", "edge_student_stride4_no_kd_10_epochs",
+    }  # fmt: skip
+    assert runs["edge_student_stride4_no_kd_10_epochs"].configs == ["edge_student.yaml"]
+    no_kd = runs["paper_student_no_kd"]  # the paper's student at the edge recipe, from labels
     assert no_kd.configs == ["edge_student.yaml"] and no_kd.max_epochs is None
     assert no_kd.overrides == {"model.init_args.model": "edgenavmamba_student", "model.init_args.lr": 2.0e-3}
     assert study.max_epochs == 24  # the edge student's budget (recipes/leads.yaml)
@@ -158,6 +169,16 @@ def test_a_row_names_the_val_score_its_checkpoint_was_chosen_on() -> None:
         ("recipes/kd.yaml", "teacher_edge_recipe", {"model": "edgenavmamba_teacher", "lr": 2e-3}),
         ("recipes/kd.yaml", "edge_student_kd_logits", {"model": "edgenavmamba_student_hybrid", "lambda_feat": 0.0}),
         ("recipes/kd.yaml", "paper_student_kd", {"model": "edgenavmamba_student", "lambda_feat": 0.25, "lr": 2e-3}),
+        (
+            "recipes/kd.yaml",
+            "edge_student_stride4_kd_features",
+            {"model": "edgenavmamba_student_nossm_stride4", "lambda_kd": 0.0},
+        ),
+        (
+            "recipes/kd.yaml",
+            "edge_student_stride4_no_kd_10_epochs",
+            {"model": "edgenavmamba_student_nossm_stride4", "lr": 2e-3},
+        ),
     ],
 )
 def test_shipped_study_rows_parse_into_the_config_they_name(study_file, name, expected, tmp_path, monkeypatch, capsys):

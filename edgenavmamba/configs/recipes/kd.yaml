@@ -69,7 +69,27 @@ runs:
   # costs about twice a no-KD one (the teacher's forward pass), so it takes about 2.7 h here.
   - name: edge_student_stride4_kd
     configs: [student.yaml, recipes/converging.yaml]
-    overrides:
+    overrides: &distil_edge_student_stride4
       model.init_args.model: edgenavmamba_student_nossm_stride4
       model.init_args.lr: 2.0e-3
       model.init_args.teacher_checkpoint: edgenavmamba/weights/edgenavmamba_teacher_stride4.ckpt
+  # Seed 0 above: test 0.984 / 0.894 against 0.979 / 0.895 without KD, in 172 min. Its val mAP@0.5
+  # had reached 0.978 by epoch 8, so the rows below train 10 epochs, which fit the 90-min student
+  # budget: both terms at three seeds (does KD meet the mAP@0.5 goal within the budget?), then each
+  # term alone and no KD at the same 10 epochs (which term pays?).
+  - name: edge_student_stride4_kd_10_epochs
+    configs: [student.yaml, recipes/converging.yaml]
+    max_epochs: 10
+    overrides: *distil_edge_student_stride4
+    seeds: [0, 1, 2]  # edge_student_stride4_kd_10_epochs, _seed1, _seed2
+  - name: edge_student_stride4_kd_logits  # the KL term alone
+    configs: [student.yaml, recipes/converging.yaml]
+    max_epochs: 10
+    overrides: {<<: *distil_edge_student_stride4, model.init_args.lambda_feat: 0.0}
+  - name: edge_student_stride4_kd_features  # the feature term alone
+    configs: [student.yaml, recipes/converging.yaml]
+    max_epochs: 10
+    overrides: {<<: *distil_edge_student_stride4, model.init_args.lambda_kd: 0.0}
+  - name: edge_student_stride4_no_kd_10_epochs  # the edge student's own config, from labels alone
+    configs: [edge_student.yaml]
+    max_epochs: 10
