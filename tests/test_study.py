@@ -134,8 +134,7 @@ def test_the_kd_study_pairs_each_distilled_student_with_the_shipped_teacher_on_i
     # The 10-epoch rows (KD within the student budget, and which term) share one budget with a no-KD row.
     short = [s for s in students if s.max_epochs == 10]
     assert {s.name for s in short} == {
-        "edge_student_stride4_kd_10_epochs", "edge_student_stride4_kd_10_epochs_seed1",
-        "edge_student_stride4_kd_10_epochs_seed2", "edge_student_stride4_kd_logits",
+        "edge_student_stride4_kd_10_epochs", "edge_student_stride4_kd_logits",
         "edge_student_stride4_kd_features", "edge_student_stride4_no_kd_10_epochs",
     }  # fmt: skip
     assert runs["edge_student_stride4_no_kd_10_epochs"].configs == ["edge_student.yaml"]

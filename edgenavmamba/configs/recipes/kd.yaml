@@ -12,7 +12,8 @@
 # best checkpoint, stored as float16 with the same val mAP), so they need no teacher run here:
 #   edgenav ablate --config recipes/kd.yaml --out benchmarks/results/kd.json --plot '' \
 #     --only edge_student_kd edge_student_kd_logits edge_student_kd_features paper_student_no_kd paper_student_kd \
-#            edge_student_stride4_kd
+#            edge_student_stride4_kd edge_student_stride4_kd_10_epochs edge_student_stride4_kd_logits \
+#            edge_student_stride4_kd_features edge_student_stride4_no_kd_10_epochs
 # The whole study, in file order (its three teachers take about 8.5 h here):
 #   edgenav ablate --config recipes/kd.yaml --out benchmarks/results/kd.json --plot ''
 # Each run resumes from runs/NAME/checkpoints/last.ckpt; a run with max_epochs done is skipped.
@@ -75,13 +76,13 @@ runs:
       model.init_args.teacher_checkpoint: edgenavmamba/weights/edgenavmamba_teacher_stride4.ckpt
   # Seed 0 above: test 0.984 / 0.894 against 0.979 / 0.895 without KD, in 172 min. Its val mAP@0.5
   # had reached 0.978 by epoch 8, so the rows below train 10 epochs, which fit the 90-min student
-  # budget: both terms at three seeds (does KD meet the mAP@0.5 goal within the budget?), then each
-  # term alone and no KD at the same 10 epochs (which term pays?).
+  # budget: both terms, each term alone, and no KD at the same 10 epochs (does KD pay within the
+  # budget, and which term?). Both terms: test 0.972 / 0.849 in 70 min, against 0.977 / 0.862 in
+  # 27 min without KD, so no further seeds of it are trained.
   - name: edge_student_stride4_kd_10_epochs
     configs: [student.yaml, recipes/converging.yaml]
     max_epochs: 10
     overrides: *distil_edge_student_stride4
-    seeds: [0, 1, 2]  # edge_student_stride4_kd_10_epochs, _seed1, _seed2
   - name: edge_student_stride4_kd_logits  # the KL term alone
     configs: [student.yaml, recipes/converging.yaml]
     max_epochs: 10
