@@ -143,6 +143,24 @@ def test_teacher_is_frozen_through_a_distillation_step(shapes: Path, teacher_ckp
     assert not any(k.startswith("teacher.") for k in module.state_dict())
 
 
+def test_kd_start_epoch_trains_from_labels_alone_without_running_the_teacher(shapes: Path, teacher_ckpt: Path) -> None:
+    images, targets = batch_of(shapes)
+    for start in (0, 1):  # outside a Trainer the epoch is 0: KD is on from epoch 0, off before epoch 1
+        module = DistillationModule(
+            teacher_checkpoint=str(teacher_ckpt), model="edgenavmamba_tiny", kd_start_epoch=start
+        )
+        teacher_calls: list[torch.Tensor] = []
+        forward_features = module.teacher.forward_features
+        module.teacher.forward_features = lambda x, f=forward_features, seen=teacher_calls: seen.append(x) or f(x)
+        with pytest.warns(UserWarning):  # self.log outside a Trainer
+            loss = module.training_step((images, targets), 0)
+        detection = module.detection_loss(module.model(images), targets, images)["loss"]
+        if start == 0:
+            assert len(teacher_calls) == 1 and loss.item() > detection.item()  # both KD terms are added
+        else:
+            assert not teacher_calls and loss.item() == pytest.approx(detection.item(), rel=1e-6)
+
+
 def test_teacher_with_other_classes_is_refused(tmp_path: Path) -> None:
     other = DetectorModule(model="edgenavmamba_tiny", class_names=["cone", "ball", "box"])
     path = save_checkpoint(other, tmp_path / "other.ckpt")

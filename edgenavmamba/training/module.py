@@ -264,6 +264,8 @@ class DistillationModule(DetectorModule):
         teacher_checkpoint: a DetectorModule checkpoint of the teacher.
         lambda_kd, temperature, lambda_feat: the distillation weights (paper: 1.0, 2.0, 0.25).
         feature_stages: which stages' maps to match (0-3, strides 4 to 32).
+        kd_start_epoch: epochs trained from labels alone before both KD terms switch on. The
+            teacher's forward pass, most of a KD step's cost, is skipped in them.
         **kwargs: DetectorModule's arguments for the student.
     """
 
@@ -274,6 +276,7 @@ class DistillationModule(DetectorModule):
         temperature: float = 2.0,
         lambda_feat: float = 0.25,
         feature_stages: list[int] = [1, 2, 3],  # noqa: B006 (jsonargparse needs a literal)
+        kd_start_epoch: int = 0,
         **kwargs: Any,
     ) -> None:
         super().__init__(**kwargs)  # jsonargparse reads the student's arguments from DetectorModule
@@ -307,10 +310,13 @@ class DistillationModule(DetectorModule):
         image_size = (images.shape[-2], images.shape[-1])
         features = self.model.forward_features(images)
         predictions = self.model.forward_head(features, image_size).float()
+        losses = self.detection_loss(predictions, targets, images)
+        if self.current_epoch < self.hparams.kd_start_epoch:
+            self.log_dict({f"train/{k}": v for k, v in losses.items()}, batch_size=len(images), prog_bar=True)
+            return losses["loss"]
         with torch.no_grad():
             teacher_features = self.teacher.forward_features(images)
             teacher_predictions = self.teacher.forward_head(teacher_features, image_size).float()
-        losses = self.detection_loss(predictions, targets, images)
         weights = teacher_predictions[..., 4].sigmoid()
         kd = kd_logit_loss(predictions[..., 5:], teacher_predictions[..., 5:], self.hparams.temperature, weights)
         feat = feature_loss(
