@@ -14,7 +14,7 @@
 #     --only edge_student_kd edge_student_kd_logits edge_student_kd_features paper_student_no_kd paper_student_kd \
 #            edge_student_stride4_kd edge_student_stride4_kd_10_epochs edge_student_stride4_kd_logits \
 #            edge_student_stride4_kd_features edge_student_stride4_no_kd_10_epochs \
-#            edge_student_stride4_late_kd edge_student_stride4_late_kd_seed1 edge_student_stride4_late_kd_seed2
+#            edge_student_stride4_late_kl edge_student_stride4_late_kl_seed1 edge_student_stride4_late_kl_seed2
 # The whole study, in file order (its three teachers take about 8.5 h here):
 #   edgenav ablate --config recipes/kd.yaml --out benchmarks/results/kd.json --plot ''
 # Each run resumes from runs/NAME/checkpoints/last.ckpt; a run with max_epochs done is skipped.
@@ -95,12 +95,17 @@ runs:
   - name: edge_student_stride4_no_kd_10_epochs  # the edge student's own config, from labels alone
     configs: [edge_student.yaml]
     max_epochs: 10
-  # KD for the last 4 of the 24 epochs only (kd_start_epoch 20). In the 10-epoch rows the teacher's
-  # targets slowed the start (val mAP@0.5 0.70 against 0.89 after one epoch), and a KD epoch costs
-  # 2.6x a no-KD one; so the student learns from labels, then the teacher refines it. About 82 min
-  # here (20 epochs at 2.7 min, 4 at 7). Its no-KD seeds are recipes/leads.yaml's
+  # The KL term for the last 4 of the 24 epochs only (kd_start_epoch 20). In the 10-epoch rows KD
+  # slowed the start (val mAP@0.5 0.70 against 0.89 after one epoch, the KL term alone as much as
+  # both), and a KD epoch costs 2.6x a no-KD one; so the student learns from labels, then the
+  # teacher's class scores refine it. The feature term stays off: its adapters would start from
+  # scratch on a trained student (the term starts near 11, against the KL term's 0.05 late on).
+  # About 82 min here (20 epochs at 2.7 min, 4 at 7). Its no-KD seeds are recipes/leads.yaml's
   # lead_no_ssm_head_stride_4 (24 epochs).
-  - name: edge_student_stride4_late_kd
+  - name: edge_student_stride4_late_kl
     configs: [student.yaml, recipes/converging.yaml]
-    overrides: {<<: *distil_edge_student_stride4, model.init_args.kd_start_epoch: 20}
-    seeds: [0, 1, 2]  # edge_student_stride4_late_kd, _seed1, _seed2
+    overrides:
+      <<: *distil_edge_student_stride4
+      model.init_args.lambda_feat: 0.0
+      model.init_args.kd_start_epoch: 20
+    seeds: [0, 1, 2]  # edge_student_stride4_late_kl, _seed1, _seed2
