@@ -306,14 +306,13 @@ class DistillationModule(DetectorModule):
         return self
 
     def training_step(self, batch: tuple[Tensor, list[dict[str, Tensor]]], batch_idx: int) -> Tensor:
+        if self.current_epoch < self.hparams.kd_start_epoch:
+            return super().training_step(batch, batch_idx)  # from labels alone: no teacher pass
         images, targets = batch
         image_size = (images.shape[-2], images.shape[-1])
         features = self.model.forward_features(images)
         predictions = self.model.forward_head(features, image_size).float()
         losses = self.detection_loss(predictions, targets, images)
-        if self.current_epoch < self.hparams.kd_start_epoch:
-            self.log_dict({f"train/{k}": v for k, v in losses.items()}, batch_size=len(images), prog_bar=True)
-            return losses["loss"]
         with torch.no_grad():
             teacher_features = self.teacher.forward_features(images)
             teacher_predictions = self.teacher.forward_head(teacher_features, image_size).float()
