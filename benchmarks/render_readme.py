@@ -512,6 +512,11 @@ def kd_table() -> str | None:
         overrides = r.get("overrides") or {}
         distilled = "model.init_args.teacher_checkpoint" in overrides
         terms = " + ".join(term for term, key in KD_TERMS if overrides.get(key) != 0.0) if distilled else "none"
+        start = overrides.get("model.init_args.kd_start_epoch", 0)
+        if distilled and start >= r["epochs"]:
+            terms = "none"  # a KD module whose terms never switch on
+        elif distilled and start:
+            terms += f" from epoch {start}"
         body.append(_kd_row(r, r["name"], terms))
     # The no-KD edge students at the same recipe and budget, from the leads study.
     leads = (_load("recipe_leads") or {}).get("rows", [])

@@ -115,3 +115,18 @@ def test_a_study_table_marks_rows_that_navigated_with_another_policy() -> None:
     assert marked == {"a"} and "`runs/old.zip`, an earlier policy; the other rows with `weights/new.zip`" in note
     rows[0]["navigation"]["policy"] = "weights/new.zip"
     assert RENDER._other_policies({**last, "rows": rows}) == ("", set())
+
+
+def test_the_kd_table_says_when_the_kd_terms_switch_on(tmp_path: Path, monkeypatch) -> None:
+    record = json.loads((RENDER.RESULTS / "kd.json").read_text())
+    row = next(r for r in record["rows"] if r["name"] == "edge_student_stride4_kd_logits")
+    start = "model.init_args.kd_start_epoch"
+    late = {**row, "name": "late", "epochs": 24, "overrides": {**row["overrides"], start: 20}}
+    never = {**late, "name": "never", "overrides": {**late["overrides"], start: 24}}
+    (tmp_path / "kd.json").write_text(json.dumps({**record, "rows": [row, late, never]}))
+    monkeypatch.setattr(RENDER, "RESULTS", tmp_path)
+    cells = [line.split(" | ") for line in RENDER.kd_table().splitlines() if line.startswith("| ")]
+    lines = {cell[0]: cell[2] for cell in cells}
+    assert lines["| edge_student_stride4_kd_logits"] == "KL"
+    assert lines["| late"] == "KL from epoch 20"
+    assert lines["| never"] == "none"  # a KD module whose terms never switch on trains from labels alone

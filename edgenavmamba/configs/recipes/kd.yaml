@@ -109,3 +109,16 @@ runs:
       model.init_args.lambda_feat: 0.0
       model.init_args.kd_start_epoch: 20
     seeds: [0, 1, 2]  # edge_student_stride4_late_kl, _seed1, _seed2
+  # Its control: the same run with the KL term never switched on (kd_start_epoch 24, so all 24
+  # epochs learn from labels and the teacher is never run). Up to epoch 20 it is late_kl's module,
+  # seed and data, so the two differ in the KL term of the last 4 epochs. Here it resumed from
+  # late_kl's epoch-19 last.ckpt, copied into runs/edge_student_stride4_late_kl_control/checkpoints/
+  # (its folder paths rewritten), so the pair shares those 20 epochs' weights exactly; from scratch
+  # it trains all 24.
+  - name: edge_student_stride4_late_kl_control
+    configs: [student.yaml, recipes/converging.yaml]
+    overrides:
+      <<: *distil_edge_student_stride4
+      model.init_args.lambda_feat: 0.0
+      model.init_args.kd_start_epoch: 24
+    seeds: [0]  # late_kl's seed, named in full
