@@ -132,13 +132,10 @@ def test_the_kd_study_pairs_each_distilled_student_with_the_shipped_teacher_on_i
         assert student.configs == ["student.yaml", "recipes/converging.yaml"] and student.max_epochs in (None, 10)
     assert "edge_student_stride4_kd" in {s.name for s in distilled}  # the edge student, from the teacher on its grid
     late = [s for s in distilled if "model.init_args.kd_start_epoch" in s.overrides]
-    seeds = ("", "_seed1", "_seed2")
-    assert [s.name for s in late] == [f"edge_student_stride4_late_kl{x}" for x in seeds] + [
-        "edge_student_stride4_late_kl_control"
-    ]
-    assert all(s.max_epochs is None and s.overrides["model.init_args.kd_start_epoch"] == 20 for s in late[:3])
+    assert [s.name for s in late] == ["edge_student_stride4_late_kl", "edge_student_stride4_late_kl_control"]
+    assert late[0].max_epochs is None and late[0].overrides["model.init_args.kd_start_epoch"] == 20
     # The control never switches KD on (24 epochs), and is otherwise late_kl's seed 0.
-    control = late[3].overrides
+    control = late[1].overrides
     assert control["model.init_args.kd_start_epoch"] == study.max_epochs
     assert {**control, "model.init_args.kd_start_epoch": 20} == late[0].overrides
     # The 10-epoch rows (KD within the student budget, and which term) share one budget with a no-KD row.
@@ -185,8 +182,8 @@ def test_a_row_names_the_val_score_its_checkpoint_was_chosen_on() -> None:
         ),
         (
             "recipes/kd.yaml",
-            "edge_student_stride4_late_kl_seed2",
-            {"model": "edgenavmamba_student_nossm_stride4", "kd_start_epoch": 20, "lambda_feat": 0.0},
+            "edge_student_stride4_late_kl_control",
+            {"model": "edgenavmamba_student_nossm_stride4", "kd_start_epoch": 24, "lambda_feat": 0.0},
         ),
         (
             "recipes/kd.yaml",

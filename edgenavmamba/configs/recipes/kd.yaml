@@ -14,7 +14,7 @@
 #     --only edge_student_kd edge_student_kd_logits edge_student_kd_features paper_student_no_kd paper_student_kd \
 #            edge_student_stride4_kd edge_student_stride4_kd_10_epochs edge_student_stride4_kd_logits \
 #            edge_student_stride4_kd_features edge_student_stride4_no_kd_10_epochs \
-#            edge_student_stride4_late_kl edge_student_stride4_late_kl_seed1 edge_student_stride4_late_kl_seed2
+#            edge_student_stride4_late_kl edge_student_stride4_late_kl_control
 # The whole study, in file order (its three teachers take about 8.5 h here):
 #   edgenav ablate --config recipes/kd.yaml --out benchmarks/results/kd.json --plot ''
 # Each run resumes from runs/NAME/checkpoints/last.ckpt; a run with max_epochs done is skipped.
@@ -100,15 +100,15 @@ runs:
   # both), and a KD epoch costs 2.6x a no-KD one; so the student learns from labels, then the
   # teacher's class scores refine it. The feature term stays off: its adapters would start from
   # scratch on a trained student (the term starts near 11, against the KL term's 0.05 late on).
-  # About 82 min here (20 epochs at 2.7 min, 4 at 7). Its no-KD seeds are recipes/leads.yaml's
-  # lead_no_ssm_head_stride_4 (24 epochs).
+  # Seed 0: test 0.980 / 0.897 in 116 fit min (20 labels epochs took 78 on a slower host than the
+  # 10-epoch rows', the 4 KD epochs 38), the same as its control below (0.980 / 0.897, 93 min).
   - name: edge_student_stride4_late_kl
     configs: [student.yaml, recipes/converging.yaml]
     overrides:
       <<: *distil_edge_student_stride4
       model.init_args.lambda_feat: 0.0
       model.init_args.kd_start_epoch: 20
-    seeds: [0, 1, 2]  # edge_student_stride4_late_kl, _seed1, _seed2
+    seeds: [0]  # seed 0 only: it scored level with its control below, so seeds 1 and 2 are not trained
   # Its control: the same run with the KL term never switched on (kd_start_epoch 24, so all 24
   # epochs learn from labels and the teacher is never run). Up to epoch 20 it is late_kl's module,
   # seed and data, so the two differ in the KL term of the last 4 epochs. Here it resumed from
