@@ -10,11 +10,12 @@ import onnxruntime as ort
 import pytest
 import torch
 import yaml
+from torchvision.ops import box_iou
 
 import edgenavmamba.data.datamodule as datamodule
 import edgenavmamba.data.yolo as yolo
 from edgenavmamba.cli import main
-from edgenavmamba.data.datamodule import Augment, Mosaic, YoloDataModule
+from edgenavmamba.data.datamodule import Augment, Mosaic, SmallBoxCopyPaste, YoloDataModule
 from edgenavmamba.data.generate import GenerateConfig, generate_dataset
 from edgenavmamba.data.yolo import DatasetError, open_dataset
 from edgenavmamba.models import create_detector
@@ -126,6 +127,56 @@ def test_mosaic_training_samples_repeat_with_the_seed(shapes: Path) -> None:
         assert torch.equal(a, b) and torch.equal(ta["boxes"], tb["boxes"])
     with pytest.raises(DatasetError, match="mosaic is a probability"):
         YoloDataModule(shapes, mosaic=1.5)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_copy_paste_adds_small_copies_on_their_pixels_and_clear_of_every_box(seed: int) -> None:
+    torch.manual_seed(seed)
+    sources = [(10, 10, 40, 50), (0, 60, 6, 90)]  # the second is cut by the frame: never copied
+    image = painted(sources)
+    boxes = np.array(sources, np.float32) / 96
+    out, out_boxes, out_labels = SmallBoxCopyPaste(max_pastes=3)(image, boxes, np.array([1, 2]))
+    assert np.array_equal(out_boxes[:2], boxes) and out_labels[:2].tolist() == [1, 2]
+    pasted = out_boxes[2:] * 96
+    assert len(pasted) >= 1 and out_labels[2:].tolist() == [1] * len(pasted)
+    sides = np.maximum(pasted[:, 2] - pasted[:, 0], pasted[:, 3] - pasted[:, 1])
+    assert ((sides >= 8 - 1) & (sides <= 24 + 1)).all(), sides
+    overlaps = box_iou(torch.from_numpy(pasted), torch.from_numpy(out_boxes * 96))
+    overlaps[range(len(pasted)), range(2, len(out_boxes))] = 0.0  # each paste with itself
+    assert (overlaps == 0).all()
+    for box in out_boxes[2:]:
+        filled, _ = red_extent(out, box)
+        assert filled > 0.85, (filled, box)
+    red = (out[..., 0] > 150) & (out[..., 1] < 90)  # every red pixel lies in a box: no paste unlabelled
+    covered = np.zeros_like(red)
+    for x1, y1, x2, y2 in np.round(out_boxes * 96).astype(int):
+        covered[max(y1 - 1, 0) : y2 + 1, max(x1 - 1, 0) : x2 + 1] = True
+    assert not (red & ~covered).any()
+
+
+def test_copy_paste_leaves_an_image_without_a_box_to_copy_as_it_was() -> None:
+    image = painted([(0, 0, 30, 30)])  # touching the frame
+    boxes = np.array([[0, 0, 30 / 96, 30 / 96]], np.float32)
+    out, out_boxes, _ = SmallBoxCopyPaste()(image, boxes, np.array([0]))
+    assert out is image and np.array_equal(out_boxes, boxes)
+    empty = np.zeros((0, 4), np.float32)
+    assert SmallBoxCopyPaste()(image, empty, np.zeros(0, np.int64))[1].shape == (0, 4)
+
+
+def test_copy_paste_training_samples_repeat_with_the_seed(shapes: Path) -> None:
+    module = YoloDataModule(shapes, image_size=SIZE, copy_paste=1.0, num_workers=0)
+    module.setup("fit")
+    plain = YoloDataModule(shapes, image_size=SIZE, num_workers=0)
+    plain.setup("fit")
+    draws = []
+    for m in (module, module, plain):
+        torch.manual_seed(3)
+        draws.append([m.train_set[i] for i in range(len(m.train_set))])
+    for (a, ta), (b, tb) in zip(draws[0], draws[1], strict=True):
+        assert torch.equal(a, b) and torch.equal(ta["boxes"], tb["boxes"])
+    assert sum(len(t["boxes"]) for _, t in draws[0]) > sum(len(t["boxes"]) for _, t in draws[2])
+    with pytest.raises(DatasetError, match="copy_paste is a probability"):
+        YoloDataModule(shapes, copy_paste=-0.1)
 
 
 def epoch_batches(shapes: Path, epoch: int, num_workers: int) -> list:

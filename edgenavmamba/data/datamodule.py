@@ -4,8 +4,8 @@ Images are resized to ``image_size`` (default 224) and normalised with ImageNet'
 (:data:`IMAGENET_MEAN`, :data:`IMAGENET_STD`); exports carry the same values in their model card.
 Training augmentations never change an object's class: horizontal flips, scale (0.5-1.5) and
 translate, brightness, contrast and saturation, but no hue shift (red must stay red), and optionally
-a mosaic of four images. A box cut by the image edge after a translate or a mosaic crop keeps its
-visible part, as the labels do.
+a mosaic of four images or shrunken copies of an image's own boxes pasted into it. A box cut by the
+image edge after a translate or a mosaic crop keeps its visible part, as the labels do.
 
 Before training, every file is checked (:func:`edgenavmamba.data.yolo.check_dataset`). Problems stop
 the run with a message naming the first ones, unless ``skip_invalid=True``: then bad files are
@@ -139,6 +139,62 @@ class Mosaic:
         return np.ascontiguousarray(crop), boxes_out, np.concatenate(labels)[keep]
 
 
+class SmallBoxCopyPaste:
+    """Pastes shrunken copies of an image's own boxes at free spots in it: more small boxes to learn.
+
+    Far boxes are the rarest in the generated data and the ones the edge student misses. Each paste
+    takes a labelled box's pixels (its rectangle, as labelled), shrinks them so the longer side is
+    drawn from ``side_px`` (boxes are only ever shrunk; a box cut by the frame is never copied, as
+    a cut box inside the frame is no object's shape), and puts them where they overlap no box,
+    labelled or pasted (``tries`` random spots, else the paste is left out). The copies come from
+    the same image, so their lighting fits it. Draws come from torch's global generator.
+    """
+
+    def __init__(self, side_px: tuple[float, float] = (8.0, 24.0), max_pastes: int = 3, tries: int = 10) -> None:
+        self.side_px, self.max_pastes, self.tries = side_px, max_pastes, tries
+
+    def __call__(self, image: np.ndarray, boxes: np.ndarray, labels: np.ndarray) -> tuple:
+        """An RGB uint8 ``(H, W, 3)`` image, normalised xyxy boxes and labels -> the same with pastes."""
+        import cv2
+        from torchvision.ops import box_iou
+
+        height, width = image.shape[:2]
+        scale = np.array([width, height, width, height], np.float32)
+        boxes_px = boxes.reshape(-1, 4) * scale
+        longer = np.maximum(boxes_px[:, 2] - boxes_px[:, 0], boxes_px[:, 3] - boxes_px[:, 1])
+        inside = (boxes_px[:, :2] > 0.5).all(1) & (boxes_px[:, 2:] < scale[:2] - 0.5).all(1)
+        sources = np.flatnonzero((longer > self.side_px[0]) & inside)
+        if len(sources) == 0:
+            return image, boxes, labels
+        out, placed, new_labels = image.copy(), [torch.from_numpy(boxes_px)], [labels]
+        for _ in range(int(torch.randint(1, self.max_pastes + 1, ()).item())):
+            source = int(sources[int(torch.randint(len(sources), ()).item())])
+            x1, y1, x2, y2 = boxes_px[source]
+            left, top = int(np.floor(x1)), int(np.floor(y1))
+            crop = image[top : int(np.ceil(y2)), left : int(np.ceil(x2))]
+            low, high = self.side_px[0], min(self.side_px[1], float(longer[source]))
+            factor = (low + torch.rand(()).item() * (high - low)) / max(crop.shape[:2])
+            new_w, new_h = max(2, round(crop.shape[1] * factor)), max(2, round(crop.shape[0] * factor))
+            fx, fy = new_w / crop.shape[1], new_h / crop.shape[0]
+            for _ in range(self.tries):
+                at_x = int(torch.randint(0, width - new_w + 1, ()).item())
+                at_y = int(torch.randint(0, height - new_h + 1, ()).item())
+                pasted = torch.tensor(
+                    [[at_x + (x1 - left) * fx, at_y + (y1 - top) * fy, at_x + (x2 - left) * fx, at_y + (y2 - top) * fy]]
+                )
+                spot = torch.tensor([[at_x, at_y, at_x + new_w, at_y + new_h]], dtype=torch.float32)
+                if (box_iou(spot, torch.cat(placed)) > 0).any():
+                    continue
+                out[at_y : at_y + new_h, at_x : at_x + new_w] = cv2.resize(
+                    crop, (new_w, new_h), interpolation=cv2.INTER_AREA
+                )
+                placed.append(pasted.float())
+                new_labels.append(labels[source : source + 1])
+                break
+        boxes_out = (torch.cat(placed).numpy() / scale).clip(0.0, 1.0).astype(np.float32)
+        return out, boxes_out, np.concatenate(new_labels)
+
+
 class EpochSeededSampler(Sampler[tuple[int, int]]):
     """Shuffles ``num_samples`` indices and gives each a seed for its augmentations, both drawn from
     ``(seed, epoch)`` alone.
@@ -182,10 +238,12 @@ class YoloDetectionDataset(Dataset):
         mean: tuple[float, float, float] = IMAGENET_MEAN,
         std: tuple[float, float, float] = IMAGENET_STD,
         mosaic: float = 0.0,
+        copy_paste: float = 0.0,
     ) -> None:
         self.samples, self.num_classes, self.image_size = samples, num_classes, image_size
         self.augment, self.mean, self.std = augment, mean, std
         self.mosaic_probability, self.mosaic = mosaic, Mosaic()
+        self.copy_paste_probability, self.copy_paste = copy_paste, SmallBoxCopyPaste()
 
     def __len__(self) -> int:
         return len(self.samples)
@@ -205,6 +263,8 @@ class YoloDetectionDataset(Dataset):
             image, boxes, labels = self.mosaic([self.load(i) for i in (index, *others)])
         else:
             image, boxes, labels = self.load(index)
+        if self.copy_paste_probability > 0 and torch.rand(()).item() < self.copy_paste_probability:
+            image, boxes, labels = self.copy_paste(image, boxes, labels)
         if self.augment is not None:
             image, boxes, labels = self.augment(image, boxes, labels)
         return to_model_input(image, self.mean, self.std), {
@@ -250,6 +310,8 @@ class YoloDataModule(pl.LightningDataModule):
         augment: class-preserving training augmentations.
         mosaic: the share of training images that are a mosaic of four (0 for none), with
             ``augment`` only.
+        copy_paste: the share of training images given shrunken copies of their own boxes
+            (:class:`SmallBoxCopyPaste`; 0 for none), with ``augment`` only.
         skip_invalid: leave out files with problems (and report how many) instead of stopping.
         seed: seeds the training order and augmentations (:class:`EpochSeededSampler`), so a
             resumed run repeats an uninterrupted one. Under DDP, Lightning's distributed sampler
@@ -264,14 +326,16 @@ class YoloDataModule(pl.LightningDataModule):
         num_workers: int = 2,
         augment: bool = True,
         mosaic: float = 0.0,
+        copy_paste: float = 0.0,
         skip_invalid: bool = False,
         seed: int = 0,
     ) -> None:
         super().__init__()
-        if not 0.0 <= mosaic <= 1.0:
-            raise DatasetError(f"data.init_args.mosaic is a probability in [0, 1], got {mosaic}")
+        for name, probability in (("mosaic", mosaic), ("copy_paste", copy_paste)):
+            if not 0.0 <= probability <= 1.0:
+                raise DatasetError(f"data.init_args.{name} is a probability in [0, 1], got {probability}")
         self.save_hyperparameters()
-        self.mosaic = mosaic
+        self.mosaic, self.copy_paste = mosaic, copy_paste
         self.data, self.image_size, self.batch_size = Path(data), image_size, batch_size
         self.num_workers, self.augment, self.skip_invalid, self.seed = num_workers, augment, skip_invalid, seed
         self.names: list[str] = []
@@ -318,8 +382,10 @@ class YoloDataModule(pl.LightningDataModule):
         common = dict(num_classes=len(self.names), image_size=self.image_size)
         if "train" in splits:
             augment = Augment() if self.augment else None
-            mosaic = self.mosaic if self.augment else 0.0
-            self.train_set = YoloDetectionDataset(splits["train"], augment=augment, mosaic=mosaic, **common)
+            mosaic, copy_paste = (self.mosaic, self.copy_paste) if self.augment else (0.0, 0.0)
+            self.train_set = YoloDetectionDataset(
+                splits["train"], augment=augment, mosaic=mosaic, copy_paste=copy_paste, **common
+            )
         if "val" in splits:
             self.val_set = YoloDetectionDataset(splits["val"], **common)
         if "test" in splits:

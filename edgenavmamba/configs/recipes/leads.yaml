@@ -47,3 +47,13 @@ runs:
     configs: [edge_student.yaml]
     overrides: {<<: *hybrid, model.init_args.model_kwargs: {head_stride: 4}}
     seeds: [1, 2]  # lead_head_stride_4_seed1, lead_head_stride_4_seed2
+  # Copy-paste of small boxes (data.init_args.copy_paste: SmallBoxCopyPaste), the issue's other
+  # named augmentation: half the training images get 1-3 copies of their own boxes, shrunk to 8-24
+  # px, pasted clear of every box, for the far boxes the edge student misses (recall 0.59-0.70 under
+  # 16 px). On the edge student's network and recipe; its control is lead_no_ssm_head_stride_4.
+  - name: lead_copy_paste
+    configs: [edge_student.yaml]
+    overrides:
+      <<: *hybrid
+      model.init_args.model_kwargs: {use_ssm: false, head_stride: 4}
+      data.init_args.copy_paste: 0.5
