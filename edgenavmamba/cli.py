@@ -183,6 +183,11 @@ def _add_dataset_args(parser: argparse.ArgumentParser) -> None:
     preview.add_argument("--min-boxes", type=int, default=0, help="only images with at least this many boxes")
     preview.add_argument("--scale", type=int, default=1, help="upscale each tile")
     preview.add_argument("--seed", type=int, default=0)
+    preview.add_argument("--augment", action="store_true", help="show each image as training augments it")
+    preview.add_argument("--mosaic", type=float, default=0.0, help="share of mosaics (as data.init_args.mosaic)")
+    preview.add_argument(
+        "--copy-paste", type=float, default=0.0, help="share given pasted small boxes (as data.init_args.copy_paste)"
+    )
     check = sub.add_parser("check", help="count images and objects, list every problem (exit 1 if any)")
     check.add_argument("root", help="YOLO dataset folder or data.yaml")
     check.add_argument("--json", action="store_true")
@@ -212,7 +217,10 @@ def _run_dataset(args: argparse.Namespace) -> int:
     if args.dataset_command == "preview":
         from edgenavmamba.data.preview import preview_grid
 
-        path = preview_grid(args.root, args.out, args.split, args.num, args.min_boxes, args.seed, args.scale)
+        path = preview_grid(
+            args.root, args.out, args.split, args.num, args.min_boxes, args.seed, args.scale,
+            augment=args.augment, mosaic=args.mosaic, copy_paste=args.copy_paste,
+        )  # fmt: skip
         print(f"wrote {path}")
         return 0
     from edgenavmamba.data.yolo import check_dataset, format_report, open_dataset

@@ -67,6 +67,20 @@ def test_preview_draws_a_grid(generated: Path, tmp_path: Path) -> None:
     assert grid is not None and grid.shape[0] >= 2 * 96
 
 
+def test_preview_shows_what_training_shows(generated: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    plain, pasted = tmp_path / "plain.png", tmp_path / "pasted.png"
+    args = ["dataset", "preview", str(generated), "--num", "4", "--augment"]
+    assert main([*args, "--out", str(plain)]) == 0
+    assert main([*args, "--out", str(pasted), "--copy-paste", "1", "--mosaic", "1"]) == 0
+    a, b = cv2.imread(str(plain)), cv2.imread(str(pasted))
+    assert a.shape == b.shape and a.shape[0] >= 2 * 224  # tiles at the training size
+    assert not np.array_equal(a, b)
+    again = tmp_path / "again.png"
+    assert main([*args, "--out", str(again)]) == 0 and np.array_equal(cv2.imread(str(again)), a)  # seeded
+    assert main([*args, "--out", str(plain), "--copy-paste", "2"]) != 0
+    assert "--copy-paste is a probability" in capsys.readouterr().err
+
+
 # --------------------------------------------------------------------------------------------
 # A hand-made YOLO folder and its problems
 # --------------------------------------------------------------------------------------------

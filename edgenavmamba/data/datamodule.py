@@ -258,6 +258,15 @@ class YoloDetectionDataset(Dataset):
 
     def sample(self, index: int) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """Sample ``index``, augmented (when the set augments) with torch's global generator."""
+        image, boxes, labels = self.training_view(index)
+        return to_model_input(image, self.mean, self.std), {
+            "boxes": torch.from_numpy(boxes).reshape(-1, 4),
+            "labels": torch.from_numpy(labels),
+        }
+
+    def training_view(self, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """What the model is shown for sample ``index``: the RGB image (mosaic, copy-paste and
+        augmentations applied, as the set is configured), normalised xyxy boxes and labels."""
         if self.mosaic_probability > 0 and torch.rand(()).item() < self.mosaic_probability:
             others = torch.randint(len(self.samples), (3,)).tolist()
             image, boxes, labels = self.mosaic([self.load(i) for i in (index, *others)])
@@ -267,10 +276,7 @@ class YoloDetectionDataset(Dataset):
             image, boxes, labels = self.copy_paste(image, boxes, labels)
         if self.augment is not None:
             image, boxes, labels = self.augment(image, boxes, labels)
-        return to_model_input(image, self.mean, self.std), {
-            "boxes": torch.from_numpy(boxes).reshape(-1, 4),
-            "labels": torch.from_numpy(labels),
-        }
+        return image, boxes, labels
 
     def load(self, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Sample ``index`` unaugmented: the RGB image at ``image_size``, normalised xyxy boxes, labels."""

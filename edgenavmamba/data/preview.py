@@ -40,12 +40,29 @@ def preview_grid(
     min_boxes: int = 0,
     seed: int = 0,
     scale: int = 1,
+    augment: bool = False,
+    mosaic: float = 0.0,
+    copy_paste: float = 0.0,
+    image_size: int = 224,
 ) -> Path:
-    """Save a grid of ``count`` images from ``split`` with at least ``min_boxes`` boxes each."""
-    import cv2
+    """Save a grid of ``count`` images from ``split`` with at least ``min_boxes`` boxes each.
 
+    With ``augment``, each tile is what training shows the model (at ``image_size``): the
+    augmentations, and a share ``mosaic`` of mosaics and ``copy_paste`` of pasted small boxes.
+    """
+    import cv2
+    import torch
+
+    from edgenavmamba.data.datamodule import Augment, YoloDetectionDataset
+
+    for name, probability in (("mosaic", mosaic), ("copy-paste", copy_paste)):
+        if not 0.0 <= probability <= 1.0:
+            raise DatasetError(f"--{name} is a probability in [0, 1], got {probability}")
     dataset = open_dataset(root)
     samples = dataset.splits.get(split, [])
+    training = YoloDetectionDataset(
+        samples, len(dataset.names), image_size, Augment() if augment else None, mosaic=mosaic, copy_paste=copy_paste
+    )
     order = np.random.default_rng(seed).permutation(len(samples))
     tiles = []
     for i in order:
@@ -53,9 +70,15 @@ def preview_grid(
         rows = parse_labels(sample.label, len(dataset.names))[0] if sample.label else np.zeros((0, 5))
         if len(rows) < min_boxes:
             continue
-        image = read_image(sample.image)
-        if image is None:
-            continue
+        if augment or mosaic or copy_paste:
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(seed * len(samples) + int(i))
+                image, boxes, labels = training.training_view(int(i))
+            rows = np.concatenate([labels[:, None], (boxes[:, :2] + boxes[:, 2:]) / 2, boxes[:, 2:] - boxes[:, :2]], 1)
+        else:
+            image = read_image(sample.image)
+            if image is None:
+                continue
         tile = draw_boxes(image, rows, dataset.names, scale)
         cv2.putText(tile, sample.image.stem, (3, tile.shape[0] - 4), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (255, 255, 255), 1)
         tiles.append(tile)
