@@ -88,6 +88,8 @@ runs:
     configs: [student.yaml, recipes/converging.yaml]
     max_epochs: 10
     overrides: {<<: *distil_edge_student_stride4, model.init_args.lambda_feat: 0.0}
+  # The feature term alone: test 0.978 / 0.866 in 88 min, level with no KD; the KL term alone
+  # scores as both terms do (0.970 / 0.847), so neither term pays within the budget.
   - name: edge_student_stride4_kd_features  # the feature term alone
     configs: [student.yaml, recipes/converging.yaml]
     max_epochs: 10
