@@ -98,18 +98,22 @@ def test_the_leads_study_runs_the_shipped_budget_with_one_change_a_row() -> None
     names = ["lead_lr_2e-3", "lead_lr_2e-3_seed1", "lead_lr_2e-3_seed2"]
     names += ["lead_no_ssm", "lead_no_ssm_seed1", "lead_no_ssm_seed2", "lead_anchor_shift", "lead_head_stride_4"]
     names += ["lead_no_ssm_head_stride_4", "lead_no_ssm_head_stride_4_seed1", "lead_no_ssm_head_stride_4_seed2"]
-    names += ["lead_head_stride_4_seed1", "lead_head_stride_4_seed2", "lead_copy_paste"]
+    names += ["lead_head_stride_4_seed1", "lead_head_stride_4_seed2"]
+    names += ["lead_copy_paste", "lead_copy_paste_seed1", "lead_copy_paste_seed2"]
     assert [r.name for r in runs] == names
     assert study.max_epochs == 24 and study.split == "test" and not study.navigate
     assert all(r.configs == ["edge_student.yaml"] for r in runs)
     assert [r.overrides.get("seed_everything", 0) for r in runs[:6]] == [0, 1, 2, 0, 1, 2]
     assert all(r.overrides["model.init_args.lr"] == 2.0e-3 for r in runs)
-    assert [r.overrides.get("seed_everything", 0) for r in runs[-3:-1]] == [1, 2]
-    assert all(r.overrides["model.init_args.model_kwargs"] == {"head_stride": 4} for r in runs[-3:-1])
+    assert [r.overrides.get("seed_everything", 0) for r in runs[-5:-3]] == [1, 2]
+    assert all(r.overrides["model.init_args.model_kwargs"] == {"head_stride": 4} for r in runs[-5:-3])
     # Copy-paste is one change on the edge student's own row.
     by_name = {r.name: r for r in runs}
     edge_student = by_name["lead_no_ssm_head_stride_4"].overrides
-    assert by_name["lead_copy_paste"].overrides == {**edge_student, "data.init_args.copy_paste": 0.5}
+    for seed, name in enumerate(["lead_copy_paste", "lead_copy_paste_seed1", "lead_copy_paste_seed2"]):
+        seeds = {"seed_everything": seed, "data.init_args.seed": seed} if seed else {}
+        seeded = {**edge_student, "data.init_args.copy_paste": 0.5, **seeds}
+        assert by_name[name].overrides == seeded
 
 
 def test_the_kd_study_pairs_each_distilled_student_with_the_shipped_teacher_on_its_grid() -> None:

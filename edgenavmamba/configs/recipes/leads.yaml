@@ -57,3 +57,13 @@ runs:
       <<: *hybrid
       model.init_args.model_kwargs: {use_ssm: false, head_stride: 4}
       data.init_args.copy_paste: 0.5
+  # Seed 0: test 0.984 / 0.897 (val 0.979 / 0.899, under the shipped seed's 0.981 / 0.903), and 0.984
+  # / 0.907 on the 1,980 fresh scenes of data/shapes_seed7 against 0.976-0.977 / 0.901-0.904 for
+  # three no-copy-paste runs; its spread at seeds 1 and 2 decides whether it becomes the default.
+  - name: lead_copy_paste
+    configs: [edge_student.yaml]
+    overrides:
+      <<: *hybrid
+      model.init_args.model_kwargs: {use_ssm: false, head_stride: 4}
+      data.init_args.copy_paste: 0.5
+    seeds: [1, 2]  # lead_copy_paste_seed1, lead_copy_paste_seed2
