@@ -386,10 +386,12 @@ def _detector_accuracy_table(name: str) -> Callable[[], str | None]:
 
 
 def _detector_accuracy_rows(record: dict | None) -> str | None:
+    """A file without a model card (a training run's checkpoint) is named by its path."""
     if record is None:
         return None
     body = [
-        [f"{r['label']} (`{r['variant']}`)", r["split"], f"{r['images']}", f"{r['map50']:.3f}", f"{r['map50_95']:.3f}",
+        [f"{r['label']} (`{r['variant'] or r['weights']}`)", r["split"], f"{r['images']}",
+         f"{r['map50']:.3f}", f"{r['map50_95']:.3f}",
          *[_recall(r, side) for side in SIDES]]
         for r in record["rows"]
     ]  # fmt: skip

@@ -130,3 +130,11 @@ def test_the_kd_table_says_when_the_kd_terms_switch_on(tmp_path: Path, monkeypat
     assert lines["| edge_student_stride4_kd_logits"] == "KL"
     assert lines["| late"] == "KL from epoch 20"
     assert lines["| never"] == "none"  # a KD module whose terms never switch on trains from labels alone
+
+
+def test_the_accuracy_table_names_a_checkpoint_without_a_card_by_its_path() -> None:
+    row = {"label": "lead", "variant": None, "weights": "runs/lead/checkpoints/best.ckpt", "split": "test",
+           "images": 3, "map50": 0.9, "map50_95": 0.8, "recall_by_side": {}}  # fmt: skip
+    record = {**json.loads((ROOT / "benchmarks/results/detector_accuracy_seed7.json").read_text()), "rows": [row]}
+    table = RENDER._detector_accuracy_rows(record)
+    assert "lead (`runs/lead/checkpoints/best.ckpt`)" in table and "None" not in table
