@@ -54,6 +54,18 @@ def yolo_to_xyxy(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return boxes.reshape(-1, 4), rows[:, 0].astype(np.int64)
 
 
+def xyxy_to_yolo(boxes: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """Normalised ``x1 y1 x2 y2`` boxes and class ids -> ``class cx cy w h`` rows (:func:`yolo_to_xyxy`'s inverse)."""
+    boxes = boxes.reshape(-1, 4)
+    return np.concatenate([labels[:, None], (boxes[:, :2] + boxes[:, 2:]) / 2, boxes[:, 2:] - boxes[:, :2]], 1)
+
+
+def check_probability(option: str, value: float) -> None:
+    """A share of training images (``mosaic``, ``copy_paste``) must lie in [0, 1]; ``option`` names it."""
+    if not 0.0 <= value <= 1.0:
+        raise DatasetError(f"{option} is a probability in [0, 1], got {value}")
+
+
 class Augment:
     """Box-aware, class-preserving training augmentations (``torchvision.transforms.v2``).
 
@@ -337,9 +349,8 @@ class YoloDataModule(pl.LightningDataModule):
         seed: int = 0,
     ) -> None:
         super().__init__()
-        for name, probability in (("mosaic", mosaic), ("copy_paste", copy_paste)):
-            if not 0.0 <= probability <= 1.0:
-                raise DatasetError(f"data.init_args.{name} is a probability in [0, 1], got {probability}")
+        check_probability("data.init_args.mosaic", mosaic)
+        check_probability("data.init_args.copy_paste", copy_paste)
         self.save_hyperparameters()
         self.mosaic, self.copy_paste = mosaic, copy_paste
         self.data, self.image_size, self.batch_size = Path(data), image_size, batch_size

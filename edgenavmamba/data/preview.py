@@ -53,11 +53,10 @@ def preview_grid(
     import cv2
     import torch
 
-    from edgenavmamba.data.datamodule import Augment, YoloDetectionDataset
+    from edgenavmamba.data.datamodule import Augment, YoloDetectionDataset, check_probability, xyxy_to_yolo
 
-    for name, probability in (("mosaic", mosaic), ("copy-paste", copy_paste)):
-        if not 0.0 <= probability <= 1.0:
-            raise DatasetError(f"--{name} is a probability in [0, 1], got {probability}")
+    check_probability("--mosaic", mosaic)
+    check_probability("--copy-paste", copy_paste)
     dataset = open_dataset(root)
     samples = dataset.splits.get(split, [])
     training = YoloDetectionDataset(
@@ -74,7 +73,7 @@ def preview_grid(
             with torch.random.fork_rng(devices=[]):
                 torch.manual_seed(seed * len(samples) + int(i))
                 image, boxes, labels = training.training_view(int(i))
-            rows = np.concatenate([labels[:, None], (boxes[:, :2] + boxes[:, 2:]) / 2, boxes[:, 2:] - boxes[:, :2]], 1)
+            rows = xyxy_to_yolo(boxes, labels)
         else:
             image = read_image(sample.image)
             if image is None:

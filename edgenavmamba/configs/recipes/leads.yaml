@@ -53,7 +53,7 @@ runs:
   # 16 px). On the edge student's network and recipe; its control is lead_no_ssm_head_stride_4.
   - name: lead_copy_paste
     configs: [edge_student.yaml]
-    overrides:
+    overrides: &copy_paste
       <<: *hybrid
       model.init_args.model_kwargs: {use_ssm: false, head_stride: 4}
       data.init_args.copy_paste: 0.5
@@ -62,8 +62,5 @@ runs:
   # three no-copy-paste runs; its spread at seeds 1 and 2 decides whether it becomes the default.
   - name: lead_copy_paste
     configs: [edge_student.yaml]
-    overrides:
-      <<: *hybrid
-      model.init_args.model_kwargs: {use_ssm: false, head_stride: 4}
-      data.init_args.copy_paste: 0.5
+    overrides: *copy_paste
     seeds: [1, 2]  # lead_copy_paste_seed1, lead_copy_paste_seed2
