@@ -450,8 +450,9 @@ def _seed_spreads(rows: list[dict], columns: int, first_metric: int) -> list[lis
     return lines
 
 
-#: The variant the recipe studies pin, ``edge_student.yaml``'s when they ran: the rows' base, not a change.
-HYBRID = {"model.init_args.model": "edgenavmamba_student_hybrid"}
+#: The variant and the copy-paste share the recipe studies pin, ``edge_student.yaml``'s when they
+#: ran: the rows' base, not a change.
+HYBRID = {"model.init_args.model": "edgenavmamba_student_hybrid", "data.init_args.copy_paste": 0.0}
 
 
 def _recipes_table(name: str, base: dict[str, Any], base_name: str) -> Callable[[], str | None]:

@@ -107,6 +107,8 @@ def test_the_leads_study_runs_the_shipped_budget_with_one_change_a_row() -> None
     assert all(r.overrides["model.init_args.lr"] == 2.0e-3 for r in runs)
     assert [r.overrides.get("seed_everything", 0) for r in runs[-5:-3]] == [1, 2]
     assert all(r.overrides["model.init_args.model_kwargs"] == {"head_stride": 4} for r in runs[-5:-3])
+    copy_paste = [r.overrides["data.init_args.copy_paste"] for r in runs]
+    assert copy_paste == [0.5 if r.name.startswith("lead_copy_paste") else 0.0 for r in runs]
     # Copy-paste is one change on the edge student's own row.
     by_name = {r.name: r for r in runs}
     edge_student = by_name["lead_no_ssm_head_stride_4"].overrides
@@ -114,6 +116,15 @@ def test_the_leads_study_runs_the_shipped_budget_with_one_change_a_row() -> None
         seeds = {"seed_everything": seed, "data.init_args.seed": seed} if seed else {}
         seeded = {**edge_student, "data.init_args.copy_paste": 0.5, **seeds}
         assert by_name[name].overrides == seeded
+
+
+@pytest.mark.parametrize("name", ["study", "leads", "edge_student_seeds", "kd"])
+def test_recipe_rows_on_the_edge_students_config_pin_its_copy_paste_share(name: str) -> None:
+    """edge_student.yaml's copy-paste share came after these studies ran: each row on it pins the
+    share it trained with, so a re-run repeats its record."""
+    study, _ = load_study(f"recipes/{name}.yaml")
+    on_edge_config = [r for r in study.runs if "edge_student.yaml" in r.configs]
+    assert on_edge_config and all("data.init_args.copy_paste" in r.overrides for r in on_edge_config)
 
 
 def test_the_kd_study_pairs_each_distilled_student_with_the_shipped_teacher_on_its_grid() -> None:
@@ -155,7 +166,8 @@ def test_the_kd_study_pairs_each_distilled_student_with_the_shipped_teacher_on_i
     assert runs["edge_student_stride4_no_kd_10_epochs"].configs == ["edge_student.yaml"]
     no_kd = runs["paper_student_no_kd"]  # the paper's student at the edge recipe, from labels
     assert no_kd.configs == ["edge_student.yaml"] and no_kd.max_epochs is None
-    assert no_kd.overrides == {"model.init_args.model": "edgenavmamba_student", "model.init_args.lr": 2.0e-3}
+    assert no_kd.overrides == {"model.init_args.model": "edgenavmamba_student", "model.init_args.lr": 2.0e-3,
+                               "data.init_args.copy_paste": 0.0}  # fmt: skip
     assert study.max_epochs == 24  # the edge student's budget (recipes/leads.yaml)
 
 

@@ -2,8 +2,10 @@
 # labels with the converging recipe at lr 2e-3 (the best of recipes/study.yaml's lr sweep, and 3
 # seeds at 24 epochs in recipes/leads.yaml): AdamW, weight decay 0.05, 1 warm-up epoch then a
 # per-step cosine to 5%, an EMA of the weights with a ramped decay (validated, checkpointed and
-# exported), box-aware augmentation. The recipe studies ran it on edgenavmamba_student_hybrid,
-# this file's variant until the no-SSM stride-4 student beat it (recipes/leads.yaml).
+# exported), box-aware augmentation, and copy-paste of small boxes (lead_copy_paste in
+# recipes/leads.yaml: the far boxes it misses). The recipe studies ran it on
+# edgenavmamba_student_hybrid without copy-paste, this file's recipe until the no-SSM stride-4
+# student and then copy-paste beat it (recipes/leads.yaml); their rows pin both.
 # 24 epochs take about 80 minutes alone on a 2-core AMD EPYC (timed in docs/ablations.md).
 #   edgenav fit --config configs/edge_student.yaml
 #   edgenav test --config configs/edge_student.yaml --ckpt_path runs/edge_student/checkpoints/best.ckpt
@@ -48,3 +50,4 @@ data:
     image_size: 224
     batch_size: 32
     num_workers: 2
+    copy_paste: 0.5  # half the images get 1-3 shrunk copies of their own boxes (SmallBoxCopyPaste)

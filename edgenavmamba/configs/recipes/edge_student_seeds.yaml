@@ -14,5 +14,5 @@ latency_repeats: 50
 runs:
   - name: edge_student
     configs: [edge_student.yaml]
-    overrides: {model.init_args.model: edgenavmamba_student_hybrid, model.init_args.lr: 1.0e-3}  # edge_student.yaml's variant and rate then
+    overrides: {model.init_args.model: edgenavmamba_student_hybrid, model.init_args.lr: 1.0e-3, data.init_args.copy_paste: 0.0}  # edge_student.yaml's variant and rate then
     seeds: [0, 1, 2]

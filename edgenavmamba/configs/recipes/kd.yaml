@@ -52,7 +52,7 @@ runs:
   # budget, and then distilled the same way. The better of the two on val ships as it.
   - name: paper_student_no_kd
     configs: [edge_student.yaml]
-    overrides: {model.init_args.model: edgenavmamba_student, model.init_args.lr: 2.0e-3}
+    overrides: {model.init_args.model: edgenavmamba_student, model.init_args.lr: 2.0e-3, data.init_args.copy_paste: 0.0}
   - name: paper_student_kd
     configs: [student.yaml, recipes/converging.yaml]
     overrides:
@@ -97,6 +97,7 @@ runs:
   - name: edge_student_stride4_no_kd_10_epochs  # the edge student's own config, from labels alone
     configs: [edge_student.yaml]
     max_epochs: 10
+    overrides: {data.init_args.copy_paste: 0.0}
   # The KL term for the last 4 of the 24 epochs only (kd_start_epoch 20). In the 10-epoch rows KD
   # slowed the start (val mAP@0.5 0.70 against 0.89 after one epoch, the KL term alone as much as
   # both), and a KD epoch costs 2.6x a no-KD one; so the student learns from labels, then the

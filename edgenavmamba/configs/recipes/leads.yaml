@@ -18,7 +18,7 @@ latency_repeats: 50
 runs:
   - name: lead_lr_2e-3  # the best 6-epoch row: AdamW at 2e-3 in place of 1e-3
     configs: [edge_student.yaml]
-    overrides: &hybrid {model.init_args.model: edgenavmamba_student_hybrid, model.init_args.lr: 2.0e-3}
+    overrides: &hybrid {model.init_args.model: edgenavmamba_student_hybrid, model.init_args.lr: 2.0e-3, data.init_args.copy_paste: 0.0}
   - name: lead_lr_2e-3  # its spread, and the seed to ship (the best on val)
     configs: [edge_student.yaml]
     overrides: *hybrid
@@ -57,9 +57,10 @@ runs:
       <<: *hybrid
       model.init_args.model_kwargs: {use_ssm: false, head_stride: 4}
       data.init_args.copy_paste: 0.5
-  # Seed 0: test 0.984 / 0.897 (val 0.979 / 0.899, under the shipped seed's 0.981 / 0.903), and 0.984
-  # / 0.907 on the 1,980 fresh scenes of data/shapes_seed7 against 0.976-0.977 / 0.901-0.904 for
-  # three no-copy-paste runs; its spread at seeds 1 and 2 decides whether it becomes the default.
+  # Seed 0: test 0.984 / 0.897 (val 0.979 / 0.899); seed 1: test 0.981 / 0.902, val 0.908, the best
+  # of all leads on val, and it ships. On the 1,980 fresh scenes of data/shapes_seed7 they score
+  # 0.984 / 0.907 and 0.984 / 0.909 against 0.976-0.977 / 0.901-0.904 without copy-paste, so
+  # copy_paste: 0.5 is edge_student.yaml's default now (the rows here pin 0 where they had it).
   - name: lead_copy_paste
     configs: [edge_student.yaml]
     overrides: *copy_paste

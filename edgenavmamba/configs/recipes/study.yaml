@@ -15,7 +15,7 @@ latency_repeats: 50
 runs:
   - name: recipe_new
     configs: [edge_student.yaml]
-    overrides: &hybrid_lr_1e-3 {model.init_args.model: edgenavmamba_student_hybrid, model.init_args.lr: 1.0e-3}
+    overrides: &hybrid_lr_1e-3 {model.init_args.model: edgenavmamba_student_hybrid, model.init_args.lr: 1.0e-3, data.init_args.copy_paste: 0.0}
   - name: recipe_paper  # Adam 1e-4, ReduceLROnPlateau on val mAP, no weight decay, no EMA
     configs: [edge_student.yaml]
     overrides:
@@ -25,6 +25,7 @@ runs:
       model.init_args.weight_decay: 0.0
       model.init_args.lr_schedule: plateau
       model.init_args.warmup_epochs: 0.0
+      data.init_args.copy_paste: 0.0
     without_callbacks: [WarmupEMA]
   - name: recipe_no_ema
     configs: [edge_student.yaml]
@@ -47,10 +48,10 @@ runs:
     overrides: {<<: *hybrid_lr_1e-3, data.init_args.mosaic: 0.5}
   - name: recipe_lr_5e-4
     configs: [edge_student.yaml]
-    overrides: {model.init_args.model: edgenavmamba_student_hybrid, model.init_args.lr: 5.0e-4}
+    overrides: {model.init_args.model: edgenavmamba_student_hybrid, model.init_args.lr: 5.0e-4, data.init_args.copy_paste: 0.0}
   - name: recipe_lr_2e-3
     configs: [edge_student.yaml]
-    overrides: {model.init_args.model: edgenavmamba_student_hybrid, model.init_args.lr: 2.0e-3}
+    overrides: {model.init_args.model: edgenavmamba_student_hybrid, model.init_args.lr: 2.0e-3, data.init_args.copy_paste: 0.0}
   # The design card's two ablations, on the edge student at this recipe and budget:
   - name: recipe_no_ssm  # no SSM branch: every block conv-only (one conv branch over all channels)
     configs: [edge_student.yaml]
