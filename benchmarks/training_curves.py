@@ -85,6 +85,8 @@ def plot(curves: dict[str, dict], out: Path) -> Path:
     import matplotlib.pyplot as plt
 
     figure, axes = plt.subplots(figsize=(8, 4.5), dpi=120)
+    if len(curves) > 10:  # past the default cycle's 10 colours two curves would share one
+        axes.set_prop_cycle(color=plt.get_cmap("tab20").colors)
     for name, curve in curves.items():
         points = curve["points"]
         if not points:
