@@ -58,7 +58,7 @@ runs:
       model.init_args.model_kwargs: {use_ssm: false, head_stride: 4}
       data.init_args.copy_paste: 0.5
   # Seed 0: test 0.984 / 0.897 (val 0.979 / 0.899); seed 1: test 0.981 / 0.902, val 0.908, the best
-  # of all leads on val, and it ships. On the 1,980 fresh scenes of data/shapes_seed7 they score
+  # of all leads on val, and it ships; seed 2: test 0.987 / 0.901; three seeds 0.984+-0.003 / 0.900+-0.002. On the 1,980 fresh scenes of data/shapes_seed7 they score
   # 0.984 / 0.907 and 0.984 / 0.909 against 0.976-0.977 / 0.901-0.904 without copy-paste, so
   # copy_paste: 0.5 is edge_student.yaml's default now (the rows here pin 0 where they had it).
   - name: lead_copy_paste
