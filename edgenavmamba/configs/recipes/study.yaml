@@ -46,6 +46,9 @@ runs:
   - name: recipe_mosaic  # an ingredient added: half the training images a mosaic of four
     configs: [edge_student.yaml]
     overrides: {<<: *hybrid_lr_1e-3, data.init_args.mosaic: 0.5}
+  - name: recipe_copy_paste  # an ingredient added: half the training images get 1-3 shrunk copies of their boxes
+    configs: [edge_student.yaml]
+    overrides: {<<: *hybrid_lr_1e-3, data.init_args.copy_paste: 0.5}
   - name: recipe_lr_5e-4
     configs: [edge_student.yaml]
     overrides: {model.init_args.model: edgenavmamba_student_hybrid, model.init_args.lr: 5.0e-4, data.init_args.copy_paste: 0.0}
