@@ -38,6 +38,7 @@ def test_student_exports_to_a_small_static_graph_that_matches_torch(tmp_path: Pa
         {"scan_strides": (2, 2, 2, 1), "norm_layer": "batchnorm", "delta_activation": "elu_plus_one"},
         {"head_anchor_shift": True},
         {"head_stride": 4},
+        {"head_stride": 4, "head_box_bins": 16},
     ],
 )
 def test_scan_variants_export(tmp_path: Path, kwargs: dict) -> None:

@@ -20,7 +20,13 @@ from edgenavmamba.data.generate import GenerateConfig, generate_dataset
 from edgenavmamba.data.yolo import DatasetError, open_dataset
 from edgenavmamba.models import create_detector
 from edgenavmamba.training.callbacks import WarmupEMA, ramped_ema
-from edgenavmamba.training.losses import DetectionLoss, cell_centres, task_aligned_assign
+from edgenavmamba.training.losses import (
+    DetectionLoss,
+    cell_centres,
+    distribution_focal_loss,
+    side_distances,
+    task_aligned_assign,
+)
 from edgenavmamba.training.module import warmup_cosine
 
 SIZE = 64
@@ -354,6 +360,58 @@ def test_every_assigner_and_box_loss_trains(assigner: str, box_loss: str) -> Non
         optimizer.step()
         losses.append(float(loss))
     assert all(np.isfinite(losses)) and losses[-1] < losses[0]
+
+
+def test_the_distribution_focal_loss_is_least_at_the_two_bins_around_its_target() -> None:
+    target = torch.tensor([[2.25, 0.0, 5.0, 3.5]])
+    best = torch.full((1, 4, 8), -30.0)  # the target's two bins, in the proportion it sits between them
+    for side, (bin_, near) in enumerate([(2, 0.75), (0, 1.0), (5, 1.0), (3, 0.5)]):
+        best[0, side, bin_] = np.log(near)
+        best[0, side, bin_ + 1] = np.log(max(1 - near, 1e-13))
+    expected = -(0.75 * np.log(0.75) + 0.25 * np.log(0.25) + np.log(0.5)) / 4  # its entropy
+    assert float(distribution_focal_loss(best, target)) == pytest.approx(expected, abs=1e-4)
+    for _ in range(5):  # any other distribution costs more
+        assert float(distribution_focal_loss(torch.randn(1, 4, 8), target)) > expected
+    # Past the last bin the target is clamped to it: no index outside the distribution.
+    assert torch.isfinite(distribution_focal_loss(torch.zeros(1, 4, 8), torch.full((1, 4), 40.0))).all()
+
+
+def test_side_distances_are_pixels_from_the_cell_centre() -> None:
+    centres = torch.tensor([[0.5, 0.25]])
+    boxes = torch.tensor([[0.25, 0.0, 1.0, 0.5]])
+    distances = side_distances(centres, boxes, (64, 128))  # height 64, width 128
+    torch.testing.assert_close(distances, torch.tensor([[32.0, 16.0, 64.0, 16.0]]))
+
+
+def test_a_head_with_box_bins_trains_its_distributions_and_keeps_the_output_layout() -> None:
+    torch.manual_seed(0)
+    model = create_detector("edgenavmamba_tiny", num_classes=3, head_box_bins=16, head_stride=4)
+    images = torch.randn(2, 3, SIZE, SIZE)
+    features = model.forward_features(images)
+    predictions, box_logits = model.forward_head(features, (SIZE, SIZE), with_box_logits=True)
+    cells = (SIZE // 4) ** 2
+    assert predictions.shape == (2, cells, 4 + 1 + 3) and box_logits.shape == (2, cells, 4, 16)
+    torch.testing.assert_close(model(images), predictions)
+    assert create_detector("edgenavmamba_tiny").forward_head(features, (SIZE, SIZE), True)[1] is None
+    targets = [
+        {"boxes": torch.tensor([[0.1, 0.1, 0.5, 0.6]]), "labels": torch.tensor([0])},
+        {"boxes": torch.zeros(0, 4), "labels": torch.zeros(0, dtype=torch.long)},
+    ]
+    criterion = DetectionLoss()
+    optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
+    dfl = []
+    for _ in range(15):
+        predictions, box_logits = model.forward_head(model.forward_features(images), (SIZE, SIZE), True)
+        losses = criterion(predictions, targets, (SIZE, SIZE), box_logits)
+        optimizer.zero_grad()
+        losses["loss"].backward()
+        optimizer.step()
+        dfl.append(float(losses["dfl"]))
+    assert all(np.isfinite(dfl)) and dfl[-1] < dfl[0]
+    with pytest.raises(ValueError, match="box_bins must be"):
+        create_detector("edgenavmamba_tiny", head_box_bins=1)
+    with pytest.raises(ValueError, match="do not combine"):
+        create_detector("edgenavmamba_tiny", head_box_bins=16, head_anchor_shift=True)
 
 
 def test_unknown_assigner_or_box_loss_is_an_error() -> None:

@@ -338,6 +338,8 @@ def _ssm_per_block(use_ssm: bool | Sequence[bool | Sequence[bool]], depths: Sequ
 
 #: The grids a head can predict on.
 HEAD_STRIDES = (8, 4)
+#: Pixels per bin of a box-side distribution (``box_bins``): 16 bins reach 120 px from the cell.
+BOX_BIN_PX = 8
 
 
 class DetectionHead(nn.Module):
@@ -358,6 +360,12 @@ class DetectionHead(nn.Module):
     stride-8 map, upsampled, is fused once more with stage 1's map. Cell centres lie 2 px from the
     frame and 4 px apart, for the slivers and small boxes the stride-8 grid draws loosely; the
     tower stays at stride 8, so the finer grid costs one block and the prediction at 56 x 56.
+
+    ``box_bins`` > 0 predicts each side's distance as a distribution over ``box_bins`` bins of
+    :data:`BOX_BIN_PX` pixels (GFL / YOLOv8), decoded as its expectation; the distribution focal
+    loss (:func:`~edgenavmamba.training.losses.distribution_focal_loss`) trains it. The output
+    layout is unchanged; ``forward(..., with_box_logits=True)`` also returns the bins' logits,
+    ``(batch, cells, 4, box_bins)``, for that loss.
     """
 
     def __init__(
@@ -370,8 +378,13 @@ class DetectionHead(nn.Module):
         act: ConvActivation = "silu",
         anchor_shift: bool = False,
         stride: int = 8,
+        box_bins: int = 0,
     ) -> None:
         super().__init__()
+        if box_bins == 1 or box_bins < 0:
+            raise ValueError(f"box_bins must be 0 (one distance per side) or at least 2, got {box_bins}")
+        if box_bins and anchor_shift:
+            raise ValueError("box_bins and anchor_shift do not combine: the bins start at the cell centre")
         if conv not in ("separable", "dense"):
             raise ValueError(f"unknown head conv {conv!r}; choose separable or dense")
         if stride not in HEAD_STRIDES:
@@ -387,13 +400,20 @@ class DetectionHead(nn.Module):
             self.fine_lateral = nn.Conv2d(in_dims[0], head_dim, 1, bias=False)
             self.fine_fuse = block(head_dim, head_dim, act)
         self.anchor_shift = anchor_shift
-        self.predict = nn.Conv2d(head_dim, 4 + 1 + num_classes + (2 if anchor_shift else 0), 1)
-        nn.init.constant_(self.predict.bias[4], -4.0)  # few cells hold an object: start near p=0.02
+        self.box_bins = box_bins
+        self.box_channels = 4 * box_bins if box_bins else 4
+        extra = 2 if anchor_shift else 0
+        self.predict = nn.Conv2d(head_dim, self.box_channels + 1 + num_classes + extra, 1)
+        nn.init.constant_(self.predict.bias[self.box_channels], -4.0)  # few cells hold an object: p=0.02
+        if box_bins:  # the bins' values, in pixels (a buffer, so exports fold it in)
+            self.register_buffer("bin_px", torch.arange(box_bins, dtype=torch.float32) * BOX_BIN_PX, persistent=False)
         if anchor_shift:  # the shift channels come last and start at zero: the unshifted head's boxes
             nn.init.zeros_(self.predict.weight[5 + num_classes :])
             nn.init.zeros_(self.predict.bias[5 + num_classes :])
 
-    def forward(self, features: Sequence[Tensor], image_size: tuple[int, int]) -> Tensor:
+    def forward(
+        self, features: Sequence[Tensor], image_size: tuple[int, int], with_box_logits: bool = False
+    ) -> Tensor | tuple[Tensor, Tensor | None]:
         maps = [lateral(f) for lateral, f in zip(self.lateral, features[1:], strict=True)]
         x = maps[-1]
         for fuse, lateral_map in zip(reversed(self.fuse), reversed(maps[:-1]), strict=True):
@@ -402,22 +422,37 @@ class DetectionHead(nn.Module):
         if self.stride == 4:
             fine = self.fine_lateral(features[0])
             x = self.fine_fuse(fine + F.interpolate(x, size=fine.shape[-2:], mode="nearest"))
-        return self.decode(self.predict(x), image_size)
+        raw = self.predict(x)
+        predictions = self.decode(raw, image_size)
+        if not with_box_logits:
+            return predictions
+        if not self.box_bins:
+            return predictions, None
+        batch, _, rows, cols = raw.shape
+        logits = raw[:, : self.box_channels].reshape(batch, 4, self.box_bins, rows * cols)
+        return predictions, logits.permute(0, 3, 1, 2)
 
     def decode(self, raw: Tensor, image_size: tuple[int, int]) -> Tensor:
         rows, cols = raw.shape[-2:]
         img_h, img_w = image_size
         ys = (torch.arange(rows, dtype=raw.dtype, device=raw.device) + 0.5) * self.stride / img_h
         xs = (torch.arange(cols, dtype=raw.dtype, device=raw.device) + 0.5) * self.stride / img_w
-        scale = raw.new_tensor([self.stride / img_w, self.stride / img_h] * 2).view(1, 4, 1, 1)
-        ltrb = F.softplus(raw[:, :4]) * scale
+        if self.box_bins:  # each side: the expected bin, in pixels, then normalised
+            bins = raw[:, : self.box_channels].reshape(raw.shape[0], 4, self.box_bins, rows, cols)
+            px = (bins.softmax(2) * self.bin_px.to(raw.dtype).view(1, 1, -1, 1, 1)).sum(2)
+            ltrb = px / raw.new_tensor([img_w, img_h] * 2).view(1, 4, 1, 1)
+        else:
+            scale = raw.new_tensor([self.stride / img_w, self.stride / img_h] * 2).view(1, 4, 1, 1)
+            ltrb = F.softplus(raw[:, :4]) * scale
         cx, cy = xs.view(1, 1, cols), ys.view(1, rows, 1)
-        scores_end = 5 + self.num_classes
+        scores_start = self.box_channels
+        scores_end = scores_start + 1 + self.num_classes
         if self.anchor_shift:
-            shift = torch.tanh(raw[:, scores_end:]) * scale[:, :2]
+            cell = raw.new_tensor([self.stride / img_w, self.stride / img_h]).view(1, 2, 1, 1)
+            shift = torch.tanh(raw[:, scores_end:]) * cell
             cx, cy = cx + shift[:, 0], cy + shift[:, 1]
         boxes = torch.stack([cx - ltrb[:, 0], cy - ltrb[:, 1], cx + ltrb[:, 2], cy + ltrb[:, 3]], dim=1)
-        out = torch.cat([boxes, raw[:, 4:scores_end]], dim=1)
+        out = torch.cat([boxes, raw[:, scores_start:scores_end]], dim=1)
         return out.flatten(2).transpose(1, 2)
 
 
@@ -452,8 +487,9 @@ class EdgeNavMamba(nn.Module):
     ``conv_act`` is the activation of the conv layers (stem, conv branches, head; the gate before
     each scan stays SiLU), and ``head_conv`` the head's blocks: depthwise-separable, or dense 3x3
     convs. ReLU and dense convs are what int8 speeds up in onnxruntime (docs/edge.md, "int8").
-    ``head_anchor_shift`` lets each head cell move its anchor point, and ``head_stride`` 4 puts
-    the head on the stride-4 grid (see :class:`DetectionHead`).
+    ``head_anchor_shift`` lets each head cell move its anchor point, ``head_stride`` 4 puts
+    the head on the stride-4 grid, and ``head_box_bins`` predicts each box side as a distribution
+    over bins (see :class:`DetectionHead`).
     """
 
     def __init__(
@@ -478,6 +514,7 @@ class EdgeNavMamba(nn.Module):
         head_conv: HeadConv = "separable",
         head_anchor_shift: bool = False,
         head_stride: int = 8,
+        head_box_bins: int = 0,
     ) -> None:
         super().__init__()
         if len(dims) != 4 or len(depths) != 4 or len(scan_strides) != 4:
@@ -515,7 +552,7 @@ class EdgeNavMamba(nn.Module):
             for i in range(4)
         )
         self.head = DetectionHead(
-            dims, num_classes, head_dim, head_depth, head_conv, conv_act, head_anchor_shift, head_stride
+            dims, num_classes, head_dim, head_depth, head_conv, conv_act, head_anchor_shift, head_stride, head_box_bins
         )
         self.feature_info = [dict(num_chs=d, reduction=4 * 2**i, module=f"stages.{i}") for i, d in enumerate(dims)]
 
@@ -543,8 +580,12 @@ class EdgeNavMamba(nn.Module):
             features.append(x)
         return features
 
-    def forward_head(self, features: Sequence[Tensor], image_size: tuple[int, int]) -> Tensor:
-        return self.head(features, image_size)
+    def forward_head(
+        self, features: Sequence[Tensor], image_size: tuple[int, int], with_box_logits: bool = False
+    ) -> Tensor | tuple[Tensor, Tensor | None]:
+        """Predictions ``(batch, cells, 4 + 1 + classes)``; ``with_box_logits``, also the box-side
+        bins' logits for the distribution focal loss (None without ``head_box_bins``)."""
+        return self.head(features, image_size, with_box_logits)
 
     def forward(self, x: Tensor) -> Tensor:
         return self.forward_head(self.forward_features(x), (x.shape[-2], x.shape[-1]))

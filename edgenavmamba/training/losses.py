@@ -12,7 +12,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 from torchvision.ops import box_iou, complete_box_iou_loss, generalized_box_iou_loss
 
-from edgenavmamba.models.edgenavmamba import HEAD_STRIDES
+from edgenavmamba.models.edgenavmamba import BOX_BIN_PX, HEAD_STRIDES
 
 #: How cells are matched to ground-truth boxes (see :class:`DetectionLoss`).
 ASSIGNERS = ("centre", "task_aligned")
@@ -125,6 +125,28 @@ def task_aligned_assign(
     return assigned, quality
 
 
+def side_distances(centres: Tensor, boxes: Tensor, image_size: tuple[int, int]) -> Tensor:
+    """``(n, 4)``: pixels from each cell centre to its box's left, top, right and bottom sides."""
+    img_h, img_w = image_size
+    ltrb = torch.cat([centres - boxes[:, :2], boxes[:, 2:] - centres], dim=1)
+    return ltrb * ltrb.new_tensor([img_w, img_h, img_w, img_h])
+
+
+def distribution_focal_loss(logits: Tensor, target_bins: Tensor) -> Tensor:
+    """Distribution focal loss (GFL, Li et al. 2020): ``logits`` ``(n, 4, bins)``, ``target_bins``
+    ``(n, 4)`` continuous bin positions. Cross-entropy with the two bins around each target,
+    weighted by nearness, so the distribution's expectation learns the target; ``(n,)``, the mean
+    over the four sides."""
+    bins = logits.shape[-1]
+    target = target_bins.clamp(0.0, bins - 1 - 1e-3)  # the last bin's right neighbour does not exist
+    left = target.floor().long()
+    right_weight = target - left
+    log_probs = logits.log_softmax(-1)
+    left_term = log_probs.gather(-1, left.unsqueeze(-1)).squeeze(-1) * (1.0 - right_weight)
+    right_term = log_probs.gather(-1, (left + 1).unsqueeze(-1)).squeeze(-1) * right_weight
+    return -(left_term + right_term).mean(-1)
+
+
 class DetectionLoss(nn.Module):
     """Box loss and cross-entropy class loss on positive cells, BCE objectness on all cells.
 
@@ -133,7 +155,9 @@ class DetectionLoss(nn.Module):
     with the ground truth (detached), so the confidence ranks boxes by quality, which
     mAP@0.5:0.95 rewards. ``"task_aligned"``: cells are chosen by :func:`task_aligned_assign`, and
     the objectness target and the weight of each positive's box and class terms are its
-    normalised alignment. ``box_loss`` is GIoU or CIoU (torchvision.ops).
+    normalised alignment. ``box_loss`` is GIoU or CIoU (torchvision.ops). With a head that
+    predicts box-side bins, ``forward``'s ``box_logits`` add the distribution focal loss, weighted
+    by ``dfl_weight``, on the same positives and weights as the box term.
     """
 
     def __init__(
@@ -144,6 +168,7 @@ class DetectionLoss(nn.Module):
         assigner: str = "centre",
         box_loss: str = "giou",
         topk: int = 10,
+        dfl_weight: float = 1.0,
     ) -> None:
         super().__init__()
         if assigner not in ASSIGNERS:
@@ -152,6 +177,7 @@ class DetectionLoss(nn.Module):
             raise ValueError(f"unknown box loss {box_loss!r}; choose one of {tuple(BOX_LOSSES)}")
         self.box_weight, self.obj_weight, self.cls_weight = box_weight, obj_weight, cls_weight
         self.assigner, self.box_loss, self.topk = assigner, BOX_LOSSES[box_loss], topk
+        self.dfl_weight = dfl_weight
 
     def assign(
         self, predictions: Tensor, target: dict[str, Tensor], centres: Tensor, cell_size: Tensor
@@ -166,14 +192,18 @@ class DetectionLoss(nn.Module):
             )
 
     def forward(
-        self, predictions: Tensor, targets: list[dict[str, Tensor]], image_size: tuple[int, int]
+        self,
+        predictions: Tensor,
+        targets: list[dict[str, Tensor]],
+        image_size: tuple[int, int],
+        box_logits: Tensor | None = None,
     ) -> dict[str, Tensor]:
         stride = grid_stride(predictions, image_size)
         centres = cell_centres(predictions, image_size, stride)
         cell_size = predictions.new_tensor([stride / image_size[1], stride / image_size[0]])
         boxes, obj_logits, cls_logits = predictions[..., :4], predictions[..., 4], predictions[..., 5:]
         obj_target = torch.zeros_like(obj_logits)
-        box_losses, cls_losses, weights = [], [], []
+        box_losses, cls_losses, weights, dfl_losses = [], [], [], []
         for i, target in enumerate(targets):
             assigned, quality = self.assign(predictions[i], target, centres, cell_size)
             positive = assigned >= 0
@@ -182,6 +212,9 @@ class DetectionLoss(nn.Module):
             gt_boxes = target["boxes"][assigned[positive]]
             pred_boxes = boxes[i, positive]
             box_losses.append(self.box_loss(pred_boxes, gt_boxes, reduction="none"))
+            if box_logits is not None:
+                target_bins = side_distances(centres[positive], gt_boxes, image_size) / BOX_BIN_PX
+                dfl_losses.append(distribution_focal_loss(box_logits[i, positive].float(), target_bins))
             cls_losses.append(
                 F.cross_entropy(cls_logits[i, positive], target["labels"][assigned[positive]], reduction="none")
             )
@@ -205,7 +238,15 @@ class DetectionLoss(nn.Module):
             box_loss = cls_loss = predictions.sum() * 0.0
         obj_loss = F.binary_cross_entropy_with_logits(obj_logits, obj_target, reduction="sum") / num_positive
         total = self.box_weight * box_loss + self.obj_weight * obj_loss + self.cls_weight * cls_loss
-        return {"loss": total, "box": box_loss.detach(), "obj": obj_loss.detach(), "cls": cls_loss.detach()}
+        losses = {"box": box_loss.detach(), "obj": obj_loss.detach(), "cls": cls_loss.detach()}
+        if box_logits is not None:
+            if dfl_losses:
+                dfl_loss = (torch.cat(dfl_losses) * weight).sum() / weight.sum()
+            else:
+                dfl_loss = box_logits.sum() * 0.0
+            total = total + self.dfl_weight * dfl_loss
+            losses["dfl"] = dfl_loss.detach()
+        return {"loss": total, **losses}
 
 
 def kd_logit_loss(student_logits: Tensor, teacher_logits: Tensor, temperature: float, weights: Tensor) -> Tensor:

@@ -56,6 +56,8 @@ class DetectorModule(pl.LightningModule):
             ``min_lr_ratio * lr`` over the trainer's ``max_epochs``, after a linear warm-up of
             ``warmup_epochs``.
         assigner, box_loss: cell assignment and box loss (:class:`~.losses.DetectionLoss`).
+        dfl_weight: the weight of the distribution focal loss, for a head with box-side bins
+            (``model_kwargs={"head_box_bins": 16}``); unused otherwise.
     """
 
     def __init__(
@@ -80,23 +82,32 @@ class DetectorModule(pl.LightningModule):
         min_lr_ratio: float = 0.05,
         assigner: Assigner = "centre",
         box_loss: BoxLoss = "giou",
+        dfl_weight: float = 1.0,
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
         self.class_names = list(class_names)
         self.model = create_detector(model, num_classes=len(self.class_names), **(model_kwargs or {}))
-        self.criterion = DetectionLoss(box_weight, obj_weight, cls_weight, assigner, box_loss)
+        self.criterion = DetectionLoss(box_weight, obj_weight, cls_weight, assigner, box_loss, dfl_weight=dfl_weight)
         self.val_map = MeanAveragePrecision(box_format="xyxy", class_metrics=True, backend="faster_coco_eval")
 
     def forward(self, images: Tensor) -> Tensor:
         return self.model(images)
 
-    def detection_loss(self, predictions: Tensor, targets: list[dict[str, Tensor]], images: Tensor) -> dict:
-        return self.criterion(predictions.float(), targets, (images.shape[-2], images.shape[-1]))
+    def detection_loss(
+        self, predictions: Tensor, targets: list[dict[str, Tensor]], images: Tensor, box_logits: Tensor | None = None
+    ) -> dict:
+        return self.criterion(predictions.float(), targets, (images.shape[-2], images.shape[-1]), box_logits)
+
+    def predict_for_loss(self, features: list[Tensor], images: Tensor) -> tuple[Tensor, Tensor | None]:
+        """The predictions (float32), and the box-side bins' logits when the head has them."""
+        predictions, box_logits = self.model.forward_head(features, (images.shape[-2], images.shape[-1]), True)
+        return predictions.float(), box_logits
 
     def training_step(self, batch: tuple[Tensor, list[dict[str, Tensor]]], batch_idx: int) -> Tensor:
         images, targets = batch
-        losses = self.detection_loss(self.model(images), targets, images)
+        predictions, box_logits = self.predict_for_loss(self.model.forward_features(images), images)
+        losses = self.detection_loss(predictions, targets, images, box_logits)
         self.log_dict({f"train/{k}": v for k, v in losses.items()}, batch_size=len(images), prog_bar=True)
         return losses["loss"]
 
@@ -114,8 +125,9 @@ class DetectorModule(pl.LightningModule):
 
     def _evaluation_step(self, batch: tuple[Tensor, list[dict[str, Tensor]]], split: str) -> None:
         images, targets = batch
-        predictions = self.model(images).float()  # bf16-mixed: decode and score in float32
-        losses = self.detection_loss(predictions, targets, images)
+        # bf16-mixed: decode and score in float32
+        predictions, box_logits = self.predict_for_loss(self.model.forward_features(images), images)
+        losses = self.detection_loss(predictions, targets, images, box_logits)
         self.log(f"{split}/loss", losses["loss"], batch_size=len(images), prog_bar=True, sync_dist=True)
         detections = decode_detections(predictions, self.hparams.eval_conf_threshold, self.hparams.nms_iou)
         self.val_map.update(detections, targets)
@@ -311,8 +323,8 @@ class DistillationModule(DetectorModule):
         images, targets = batch
         image_size = (images.shape[-2], images.shape[-1])
         features = self.model.forward_features(images)
-        predictions = self.model.forward_head(features, image_size).float()
-        losses = self.detection_loss(predictions, targets, images)
+        predictions, box_logits = self.predict_for_loss(features, images)
+        losses = self.detection_loss(predictions, targets, images, box_logits)
         with torch.no_grad():
             teacher_features = self.teacher.forward_features(images)
             teacher_predictions = self.teacher.forward_head(teacher_features, image_size).float()

@@ -65,3 +65,11 @@ runs:
     configs: [edge_student.yaml]
     overrides: *copy_paste
     seeds: [1, 2]  # lead_copy_paste_seed1, lead_copy_paste_seed2
+  # Box sides as distributions (DFL, as in the peer's YOLO11n): the shipped recipe (copy-paste), its
+  # head's four distances each a distribution over 16 bins of 8 px (head_box_bins), trained by the
+  # distribution focal loss beside GIoU, for the localisation mAP@0.5:0.95 rewards. At seed 1, the
+  # shipped seed's, so its val curve compares epoch by epoch.
+  - name: lead_dfl
+    configs: [edge_student.yaml]
+    overrides: {<<: *copy_paste, model.init_args.model_kwargs: {use_ssm: false, head_stride: 4, head_box_bins: 16}}
+    seeds: [1]  # lead_dfl_seed1
