@@ -72,4 +72,4 @@ runs:
   - name: lead_dfl
     configs: [edge_student.yaml]
     overrides: {<<: *copy_paste, model.init_args.model_kwargs: {use_ssm: false, head_stride: 4, head_box_bins: 16}}
-    seeds: [1]  # lead_dfl_seed1
+    seeds: [1, 2]  # lead_dfl_seed1, lead_dfl_seed2
