@@ -19,6 +19,7 @@ from edgenavmamba.data.datamodule import Augment, Mosaic, SmallBoxCopyPaste, Yol
 from edgenavmamba.data.generate import GenerateConfig, generate_dataset
 from edgenavmamba.data.yolo import DatasetError, open_dataset
 from edgenavmamba.models import create_detector
+from edgenavmamba.models.edgenavmamba import BOX_BIN_PX
 from edgenavmamba.training.callbacks import WarmupEMA, ramped_ema
 from edgenavmamba.training.losses import (
     DetectionLoss,
@@ -392,6 +393,11 @@ def test_a_head_with_box_bins_trains_its_distributions_and_keeps_the_output_layo
     cells = (SIZE // 4) ** 2
     assert predictions.shape == (2, cells, 4 + 1 + 3) and box_logits.shape == (2, cells, 4, 16)
     torch.testing.assert_close(model(images), predictions)
+    # Each side is the softmax's expectation over the bins, from the cell centre.
+    expected = (box_logits.softmax(-1) * torch.arange(16.0) * BOX_BIN_PX).sum(-1) / SIZE  # (batch, cells, 4)
+    centres = cell_centres(predictions[0], (SIZE, SIZE), stride=4)
+    drawn = torch.cat([centres - predictions[..., :2], predictions[..., 2:4] - centres], dim=-1)
+    torch.testing.assert_close(drawn, expected, atol=1e-5, rtol=1e-4)
     assert create_detector("edgenavmamba_tiny").forward_head(features, (SIZE, SIZE), True)[1] is None
     targets = [
         {"boxes": torch.tensor([[0.1, 0.1, 0.5, 0.6]]), "labels": torch.tensor([0])},

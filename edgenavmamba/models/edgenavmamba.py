@@ -439,7 +439,10 @@ class DetectionHead(nn.Module):
         xs = (torch.arange(cols, dtype=raw.dtype, device=raw.device) + 0.5) * self.stride / img_w
         if self.box_bins:  # each side: the expected bin, in pixels, then normalised
             bins = raw[:, : self.box_channels].reshape(raw.shape[0], 4, self.box_bins, rows, cols)
-            px = (bins.softmax(2) * self.bin_px.to(raw.dtype).view(1, 1, -1, 1, 1)).sum(2)
+            # The softmax's expectation, normalised once per side: onnxruntime's Softmax over a
+            # middle axis took 6x as long as these elementwise ops and two sums.
+            weights = (bins - bins.amax(2, keepdim=True)).exp()
+            px = (weights * self.bin_px.to(raw.dtype).view(1, 1, -1, 1, 1)).sum(2) / weights.sum(2)
             ltrb = px / raw.new_tensor([img_w, img_h] * 2).view(1, 4, 1, 1)
         else:
             scale = raw.new_tensor([self.stride / img_w, self.stride / img_h] * 2).view(1, 4, 1, 1)
