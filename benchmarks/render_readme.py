@@ -767,6 +767,7 @@ TABLES: dict[str, Callable[[], str | None]] = {
     "int8_hybrid": _int8_table("int8_hybrid_accuracy", "hybrid student ONNX"),
     "int8_sensitivity": int8_sensitivity_table,
     "edge": _bench_table("edge_bench"),
+    "edge_bench_dfl": _bench_table("edge_bench_dfl"),
     "edge_summary": edge_summary_table,  # the README's: one thread, fp32 beside int8
     "edge_variants": _bench_table("edge_variants_bench"),  # the paper's student against the strided ones
     "nav_throughput": nav_throughput_table,
