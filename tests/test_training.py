@@ -79,6 +79,24 @@ def test_a_stride_4_head_trains_on_its_own_grid(shapes: Path) -> None:
         DetectionLoss()(torch.zeros(1, 50, 8), [targets[0]], (64, 64))
 
 
+def test_a_box_bins_head_adds_the_distribution_focal_loss_to_training_and_validation(shapes: Path) -> None:
+    torch.manual_seed(0)
+    images, targets = batch_of(shapes)
+    module = DetectorModule(model="edgenavmamba_tiny", model_kwargs={"head_box_bins": 8}, dfl_weight=0.5)
+    predictions, box_logits = module.predict_for_loss(module.model.forward_features(images), images)
+    with_dfl = module.detection_loss(predictions, targets, images, box_logits)
+    without = module.detection_loss(predictions, targets, images)
+    assert with_dfl["dfl"] > 0 and "dfl" not in without
+    torch.testing.assert_close(with_dfl["loss"], without["loss"] + 0.5 * with_dfl["dfl"])
+    logged = {}
+    module.log_dict = lambda values, **kwargs: logged.update(values)  # no trainer attached
+    module.training_step((images, targets), 0).backward()
+    assert "train/dfl" in logged and module.model.head.predict.weight.grad.abs().sum() > 0
+    # A head without bins has no box logits, and no DFL term.
+    plain = DetectorModule(model="edgenavmamba_tiny")
+    assert plain.predict_for_loss(plain.model.forward_features(images), images)[1] is None
+
+
 def test_every_box_gets_a_cell_and_cells_take_the_smallest_box() -> None:
     centres = cell_centres(torch.zeros(1, 64, 8), (64, 64))
     cell = torch.tensor([1 / 8, 1 / 8])
