@@ -100,14 +100,14 @@ def test_the_leads_study_runs_the_shipped_budget_with_one_change_a_row() -> None
     names += ["lead_no_ssm_head_stride_4", "lead_no_ssm_head_stride_4_seed1", "lead_no_ssm_head_stride_4_seed2"]
     names += ["lead_head_stride_4_seed1", "lead_head_stride_4_seed2"]
     names += ["lead_copy_paste", "lead_copy_paste_seed1", "lead_copy_paste_seed2", "lead_dfl_seed1",
-              "lead_dfl_seed2"]  # fmt: skip
+              "lead_dfl_seed2", "lead_dfl"]  # fmt: skip
     assert [r.name for r in runs] == names
     assert study.max_epochs == 24 and study.split == "test" and not study.navigate
     assert all(r.configs == ["edge_student.yaml"] for r in runs)
     assert [r.overrides.get("seed_everything", 0) for r in runs[:6]] == [0, 1, 2, 0, 1, 2]
     assert all(r.overrides["model.init_args.lr"] == 2.0e-3 for r in runs)
-    assert [r.overrides.get("seed_everything", 0) for r in runs[-7:-5]] == [1, 2]
-    assert all(r.overrides["model.init_args.model_kwargs"] == {"head_stride": 4} for r in runs[-7:-5])
+    assert [r.overrides.get("seed_everything", 0) for r in runs[-8:-6]] == [1, 2]
+    assert all(r.overrides["model.init_args.model_kwargs"] == {"head_stride": 4} for r in runs[-8:-6])
     copy_paste = [r.overrides["data.init_args.copy_paste"] for r in runs]
     assert copy_paste == [0.5 if r.name.startswith(("lead_copy_paste", "lead_dfl")) else 0.0 for r in runs]
     # Copy-paste is one change on the edge student's own row.
@@ -119,9 +119,9 @@ def test_the_leads_study_runs_the_shipped_budget_with_one_change_a_row() -> None
         assert by_name[name].overrides == seeded
     # DFL is one change on the shipped seed's row: the head's box-side bins.
     kwargs = {**edge_student["model.init_args.model_kwargs"], "head_box_bins": 16}
-    for seed in (1, 2):
-        dfl = by_name[f"lead_dfl_seed{seed}"].overrides
-        assert dfl == {**by_name[f"lead_copy_paste_seed{seed}"].overrides, "model.init_args.model_kwargs": kwargs}
+    for suffix in ("", "_seed1", "_seed2"):
+        dfl = by_name[f"lead_dfl{suffix}"].overrides
+        assert dfl == {**by_name[f"lead_copy_paste{suffix}"].overrides, "model.init_args.model_kwargs": kwargs}
 
 
 @pytest.mark.parametrize("name", ["study", "leads", "edge_student_seeds", "kd"])

@@ -71,5 +71,8 @@ runs:
   # shipped seed's, so its val curve compares epoch by epoch.
   - name: lead_dfl
     configs: [edge_student.yaml]
-    overrides: {<<: *copy_paste, model.init_args.model_kwargs: {use_ssm: false, head_stride: 4, head_box_bins: 16}}
-    seeds: [1, 2]  # lead_dfl_seed1, lead_dfl_seed2
+    overrides: &dfl {<<: *copy_paste, model.init_args.model_kwargs: {use_ssm: false, head_stride: 4, head_box_bins: 16}}
+    seeds: [1, 2]  # lead_dfl_seed1 (test 0.985 / 0.915, val 0.916), lead_dfl_seed2
+  - name: lead_dfl  # seed 0, the third seed
+    configs: [edge_student.yaml]
+    overrides: *dfl
