@@ -125,3 +125,15 @@ runs:
       model.init_args.lambda_feat: 0.0
       model.init_args.kd_start_epoch: 24
     seeds: [0]  # late_kl's seed, named in full
+  # The stride-4 teacher with the DFL head and copy-paste of the edge student that may ship next
+  # (recipes/leads.yaml's lead_dfl: test 0.985 / 0.915 at seed 1, above teacher_head_stride_4's
+  # 0.985 / 0.912), so the teacher stays at least as accurate as the student it teaches. 20 epochs
+  # in place of 24, for the 4 h teacher budget: teacher_head_stride_4 took about 10 min an epoch
+  # here. It resumes across sessions to the same result (EpochSeededSampler).
+  - name: teacher_dfl
+    configs: [teacher.yaml, recipes/converging.yaml]
+    max_epochs: 20
+    overrides:
+      model.init_args.lr: 2.0e-3
+      model.init_args.model_kwargs: {head_stride: 4, head_box_bins: 16}
+      data.init_args.copy_paste: 0.5
