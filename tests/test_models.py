@@ -22,6 +22,8 @@ VARIANTS = [
     "edgenavmamba_student_edge",
     "edgenavmamba_student_hybrid",
     "edgenavmamba_student_nossm_stride4",
+    "edgenavmamba_student_dfl",
+    "edgenavmamba_teacher_dfl",
     "edgenavmamba_student_dense_head",
     "edgenavmamba_tiny",
 ]
@@ -44,7 +46,7 @@ def test_output_and_feature_shapes(name: str) -> None:
     assert [tuple(f.shape[-2:]) for f in features] == [(64 // s, 96 // s) for s in (4, 8, 16, 32)]
     # the head's grid (stride 8, or 4), 4 box coordinates + objectness + 3 class logits per cell
     stride = model.head.stride
-    assert stride == (4 if name.endswith("stride4") else 8)
+    assert stride == (4 if name.endswith(("stride4", "_dfl")) else 8)
     assert predictions.shape == (2, (64 // stride) * (96 // stride), 4 + 1 + 3)
     torch.testing.assert_close(model(images), predictions)
 
@@ -71,6 +73,19 @@ def test_the_stride_4_teacher_is_the_teacher_with_the_edge_students_head_grid() 
     backbone = {k: v.shape for k, v in teacher.state_dict().items() if not k.startswith("head.")}
     assert backbone == {k: v.shape for k, v in stride4.state_dict().items() if not k.startswith("head.")}
     assert count_params(stride4) == 2_493_928  # recipes/kd.yaml's teacher_head_stride_4
+
+
+def test_the_dfl_variants_are_the_stride_4_networks_with_box_bins() -> None:
+    # the architecture recipes/leads.yaml's lead_dfl rows train (the hybrid with model_kwargs)
+    trained = create_detector("edgenavmamba_student_hybrid", use_ssm=False, head_stride=4, head_box_bins=16)
+    student = create_detector("edgenavmamba_student_dfl")
+    shapes = {k: v.shape for k, v in trained.state_dict().items()}
+    assert {k: v.shape for k, v in student.state_dict().items()} == shapes
+    assert count_params(student) == 738_420
+    teacher = create_detector("edgenavmamba_teacher_dfl")
+    assert (teacher.head.stride, teacher.head.box_bins) == (4, 16)
+    as_trained = create_detector("edgenavmamba_teacher", head_stride=4, head_box_bins=16)  # kd.yaml's teacher_dfl
+    assert count_params(teacher) == count_params(as_trained)
 
 
 @pytest.mark.parametrize(("name", "paper_macs"), [("edgenavmamba_student", 0.15e9), ("edgenavmamba_teacher", 0.47e9)])

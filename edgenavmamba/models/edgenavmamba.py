@@ -625,6 +625,8 @@ default_cfgs = generate_default_cfgs(
         "edgenavmamba_student_edge": _cfg(),
         "edgenavmamba_student_hybrid": _cfg(),
         "edgenavmamba_student_nossm_stride4": _cfg(),
+        "edgenavmamba_student_dfl": _cfg(),
+        "edgenavmamba_teacher_dfl": _cfg(),
         "edgenavmamba_student_dense_head": _cfg(),
         "edgenavmamba_tiny": _cfg(),
     }
@@ -637,6 +639,8 @@ STRIDED_SCANS = (2, 2, 2, 1)
 _EDGE = dict(scan_strides=STRIDED_SCANS, norm_layer="batchnorm", delta_activation="elu_plus_one")
 #: The hybrid student: strided ELU + 1 scans in stages 2-4, a conv-only stage 1.
 _HYBRID = dict(scan_strides=STRIDED_SCANS, delta_activation="elu_plus_one", use_ssm=(False, True, True, True))
+#: Box sides as distributions over 16 bins of 8 px (DetectionHead), trained with the DFL term.
+_DFL = dict(head_box_bins=16)
 #: The dense-head student: the hybrid with ReLU and dense 3x3 head convs, for int8.
 _DENSE_HEAD = dict(**_HYBRID, conv_act="relu", head_conv="dense", head_dim=48)
 
@@ -705,6 +709,23 @@ def edgenavmamba_student_nossm_stride4(pretrained: bool = False, **kwargs) -> Ed
     student on test mAP over 3 seeds, and is faster (docs/ablations.md, "The leads at 24 epochs")."""
     args = {**_STUDENT, "use_ssm": False, "head_stride": 4, **kwargs}
     return _create_edgenavmamba("edgenavmamba_student_nossm_stride4", pretrained, **args)
+
+
+@register_model
+def edgenavmamba_student_dfl(pretrained: bool = False, **kwargs) -> EdgeNavMamba:
+    """The no-SSM stride-4 student with each box side a distribution (DFL): the edge default
+    (``edgenavmamba/weights/edgenavmamba_student_dfl.*``). It lifts test mAP@0.5:0.95 over one
+    distance per side at the same recipe and seeds (docs/ablations.md, "Box sides as distributions")."""
+    args = {**_STUDENT, "use_ssm": False, "head_stride": 4, **_DFL, **kwargs}
+    return _create_edgenavmamba("edgenavmamba_student_dfl", pretrained, **args)
+
+
+@register_model
+def edgenavmamba_teacher_dfl(pretrained: bool = False, **kwargs) -> EdgeNavMamba:
+    """The stride-4 teacher with the DFL head of the edge student it teaches
+    (``edgenav ablate --config recipes/kd.yaml --only teacher_dfl``)."""
+    args = {**_TEACHER, "head_stride": 4, **_DFL, **kwargs}
+    return _create_edgenavmamba("edgenavmamba_teacher_dfl", pretrained, **args)
 
 
 @register_model
