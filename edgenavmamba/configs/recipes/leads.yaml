@@ -72,7 +72,9 @@ runs:
   - name: lead_dfl
     configs: [edge_student.yaml]
     overrides: &dfl {<<: *copy_paste, model.init_args.model_kwargs: {use_ssm: false, head_stride: 4, head_box_bins: 16}}
-    seeds: [1, 2]  # lead_dfl_seed1 (test 0.985 / 0.915, val 0.916), lead_dfl_seed2
-  - name: lead_dfl  # seed 0, the third seed
+    seeds: [1, 2]  # lead_dfl_seed1 (test 0.985 / 0.915, val 0.916), lead_dfl_seed2 (0.984 / 0.914, val 0.915)
+  # Seed 0: test 0.986 / 0.920, val 0.918, the best on val, and it ships as edgenavmamba_student_dfl
+  # (edge_student.yaml's model since); three seeds 0.985+-0.001 / 0.916+-0.003.
+  - name: lead_dfl
     configs: [edge_student.yaml]
     overrides: *dfl
