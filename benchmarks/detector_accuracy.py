@@ -1,7 +1,7 @@
 """Accuracy of detectors on the splits of one dataset: mAP, per-class AP and recall by box side.
 
     python benchmarks/detector_accuracy.py --data data/shapes \\
-        --weights edge_student=edgenavmamba/weights/edgenavmamba_student_nossm_stride4.onnx:val,test \\
+        --weights edge_student=edgenavmamba/weights/edgenavmamba_student_dfl.onnx:val,test \\
                   teacher=edgenavmamba/weights/edgenavmamba_teacher.ckpt:val \\
         --out benchmarks/results/detector_accuracy.json
 

@@ -1,7 +1,7 @@
 """Where int8 loses accuracy: the detector quantized whole, then with one module kept float at a time.
 
     python benchmarks/int8_sensitivity.py --data data/shapes \\
-        --fp32 edgenavmamba/weights/edgenavmamba_student_nossm_stride4.onnx \\
+        --fp32 edgenavmamba/weights/edgenavmamba_student_dfl.onnx \\
         --keep-float patch_embed stages.0 stages.1 stages.2 stages.3 head head.predict \\
         --calibration minmax percentile --out benchmarks/results/int8_sensitivity.json
 

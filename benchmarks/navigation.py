@@ -1,7 +1,7 @@
 """Navigation success per scenario: SB3's last-100-training-episodes rate, and held-out episodes.
 
     python benchmarks/navigation.py \
-        --detectors onnx:edgenavmamba/weights/edgenavmamba_student_nossm_stride4.onnx oracle \
+        --detectors onnx:edgenavmamba/weights/edgenavmamba_student_dfl.onnx oracle \
         --run three_boxes=runs/nav/three_boxes_stack8_blocked
 
 Plays the shipped policies (``edgenavmamba/weights/ppo_SCENARIO.zip``; ``--policy SCENARIO=ZIP``

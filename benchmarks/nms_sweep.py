@@ -1,7 +1,7 @@
 """mAP of detectors at several NMS IoU thresholds: is the decoding's 0.45 (the paper's) the one val picks?
 
     python benchmarks/nms_sweep.py --data data/shapes \\
-        --weights edgenavmamba/weights/edgenavmamba_student_nossm_stride4.onnx ... \\
+        --weights edgenavmamba/weights/edgenavmamba_student_dfl.onnx ... \\
         --out benchmarks/results/nms_sweep.json
 
 Each detector runs once per split; its predictions are decoded at each threshold (confidence

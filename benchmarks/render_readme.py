@@ -772,7 +772,7 @@ TABLES: dict[str, Callable[[], str | None]] = {
     "edge_variants": _bench_table("edge_variants_bench"),  # the paper's student against the strided ones
     "nav_throughput": nav_throughput_table,
     "ppo_throughput": ppo_throughput_table,
-    "shipped_edge": _shipped_table("shipped_edge_weights", "edge_student", "edgenavmamba_student_nossm_stride4"),
+    "shipped_edge": _shipped_table("shipped_edge_weights", "edge_student", "edgenavmamba_student_dfl"),
     "shipped_hybrid": _shipped_table("shipped_hybrid_weights", "hybrid_student", "edgenavmamba_student_hybrid"),
     "detection": detection_table,
     "detector_accuracy": _detector_accuracy_table("detector_accuracy"),

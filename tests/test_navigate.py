@@ -166,7 +166,7 @@ def test_navigate_names_the_shipped_detector_without_a_machine_path(tmp_path: Pa
     monkeypatch.chdir(tmp_path)  # the shipped policy and detector
     assert main(["navigate", "--scenario", "one_box", "--episodes", "1", "--workers", "1"]) == 0
     first = capsys.readouterr().out.splitlines()[0]
-    assert first.startswith("one_box with the shipped detector (edgenavmamba_student_nossm_stride4.onnx): success")
+    assert first.startswith("one_box with the shipped detector (edgenavmamba_student_dfl.onnx): success")
     assert str(Path(edgenavmamba.__file__).parent) not in first
 
 

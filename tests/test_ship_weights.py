@@ -25,8 +25,8 @@ def _checkpoint(tmp_path: Path, model: str, model_kwargs: dict) -> tuple[Path, D
 @pytest.mark.parametrize(
     ("trained_as", "model_kwargs", "ships_as"),
     [
-        # how recipes/leads.yaml trained the edge student: the hybrid's config with two model_kwargs
-        ("edgenavmamba_student_hybrid", {"use_ssm": False, "head_stride": 4}, EDGE_STUDENT),
+        # how recipes/leads.yaml trained the edge student: the hybrid's config with three model_kwargs
+        ("edgenavmamba_student_hybrid", {"use_ssm": False, "head_stride": 4, "head_box_bins": 16}, EDGE_STUDENT),
         # recipes/kd.yaml's teacher_head_stride_4
         ("edgenavmamba_teacher", {"head_stride": 4}, SHIP.SHIPPED_AS["teacher_stride4"][0]),
     ],

@@ -1,12 +1,13 @@
-# The edge student (edgenavmamba_student_nossm_stride4, what `edgenav run` deploys), trained from
-# labels with the converging recipe at lr 2e-3 (the best of recipes/study.yaml's lr sweep, and 3
-# seeds at 24 epochs in recipes/leads.yaml): AdamW, weight decay 0.05, 1 warm-up epoch then a
-# per-step cosine to 5%, an EMA of the weights with a ramped decay (validated, checkpointed and
-# exported), box-aware augmentation, and copy-paste of small boxes (lead_copy_paste in
-# recipes/leads.yaml: the far boxes it misses). The recipe studies ran it on
-# edgenavmamba_student_hybrid without copy-paste, this file's recipe until the no-SSM stride-4
-# student and then copy-paste beat it (recipes/leads.yaml); their rows pin both.
-# 24 epochs take about 80 minutes alone on a 2-core AMD EPYC (timed in docs/ablations.md).
+# The edge student (edgenavmamba_student_dfl, what `edgenav run` deploys: no SSM branch, the head
+# on the stride-4 grid, each box side a distribution over 16 bins), trained from labels with the
+# converging recipe at lr 2e-3 (the best of recipes/study.yaml's lr sweep, and 3 seeds at 24 epochs
+# in recipes/leads.yaml): AdamW, weight decay 0.05, 1 warm-up epoch then a per-step cosine to 5%,
+# an EMA of the weights with a ramped decay (validated, checkpointed and exported), box-aware
+# augmentation, and copy-paste of small boxes (lead_copy_paste in recipes/leads.yaml: the far
+# boxes it misses). The recipe studies ran it on edgenavmamba_student_hybrid without copy-paste,
+# this file's recipe until the no-SSM stride-4 student, then copy-paste, then the DFL head beat it
+# (recipes/leads.yaml, lead_dfl); their rows pin the variant and copy-paste.
+# 24 epochs take about 60 minutes alone on a 2-core AMD EPYC (timed in docs/ablations.md).
 #   edgenav fit --config configs/edge_student.yaml
 #   edgenav test --config configs/edge_student.yaml --ckpt_path runs/edge_student/checkpoints/best.ckpt
 seed_everything: 0
@@ -35,7 +36,7 @@ trainer:
 model:
   class_path: edgenavmamba.training.DetectorModule
   init_args:
-    model: edgenavmamba_student_nossm_stride4
+    model: edgenavmamba_student_dfl
     class_names: [red, blue, black]
     optimizer: adamw
     lr: 2.0e-3

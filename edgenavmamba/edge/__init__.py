@@ -20,7 +20,7 @@ From Python::
 
     from edgenavmamba.edge import EdgePipeline
 
-    pipeline = EdgePipeline("edgenavmamba_student_nossm_stride4.onnx", "ppo_three_boxes.onnx", goal="red")
+    pipeline = EdgePipeline("edgenavmamba_student_dfl.onnx", "ppo_three_boxes.onnx", goal="red")
     pipeline.run(0, on_action=lambda result: robot.drive(result.action_name), max_frames=1000)
 
 Modules: :mod:`~edgenavmamba.edge.preprocess` (resize and normalise per the model card),

@@ -1,6 +1,6 @@
 """The on-robot loop: frame -> detector -> best box per class -> state -> policy -> action.
 
->>> pipeline = EdgePipeline("edgenavmamba_student_nossm_stride4.onnx", "ppo_three_boxes.onnx", goal="red")
+>>> pipeline = EdgePipeline("edgenavmamba_student_dfl.onnx", "ppo_three_boxes.onnx", goal="red")
 >>> summary = pipeline.run(0, on_action=lambda r: robot.send(r.action_name))  # camera 0
 >>> for result in pipeline.stream("frames/"):                                 # or iterate
 ...     print(result.index, result.action_name, result.latency_ms["total"])

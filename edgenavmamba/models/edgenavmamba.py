@@ -704,9 +704,9 @@ def edgenavmamba_student_hybrid(pretrained: bool = False, **kwargs) -> EdgeNavMa
 
 @register_model
 def edgenavmamba_student_nossm_stride4(pretrained: bool = False, **kwargs) -> EdgeNavMamba:
-    """The no-SSM student with its head on the stride-4 map: the edge default
-    (``edgenavmamba/weights/edgenavmamba_student_nossm_stride4.*``). At 24 epochs it beats every SSM
-    student on test mAP over 3 seeds, and is faster (docs/ablations.md, "The leads at 24 epochs")."""
+    """The no-SSM student with its head on the stride-4 map: the edge default until the DFL head
+    (``edgenavmamba_student_dfl``). At 24 epochs it beats every SSM student on test mAP over 3
+    seeds, and is faster (docs/ablations.md, "The leads at 24 epochs")."""
     args = {**_STUDENT, "use_ssm": False, "head_stride": 4, **kwargs}
     return _create_edgenavmamba("edgenavmamba_student_nossm_stride4", pretrained, **args)
 

@@ -13,8 +13,9 @@ def detector_files(name: str) -> tuple[Path, Path, Path]:
     return WEIGHTS_DIR / f"{name}.onnx", WEIGHTS_DIR / f"{name}.ckpt", WEIGHTS_DIR / f"{name}_int8.onnx"
 
 
-#: The edge student's variant: the student without its SSM branch, the head on the stride-4 map.
-EDGE_STUDENT = "edgenavmamba_student_nossm_stride4"
+#: The edge student's variant: the student without its SSM branch, the head on the stride-4 map,
+#: each box side a distribution over bins (DFL).
+EDGE_STUDENT = "edgenavmamba_student_dfl"
 #: The edge student's fp32 ONNX, weights-only checkpoint and int8 ONNX.
 EDGE_STUDENT_ONNX, EDGE_STUDENT_CKPT, EDGE_STUDENT_INT8 = detector_files(EDGE_STUDENT)
 #: The detector every command uses by default (run, navigate, evaluate, predict, bench): the edge student.

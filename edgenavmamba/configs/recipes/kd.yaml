@@ -94,10 +94,10 @@ runs:
     configs: [student.yaml, recipes/converging.yaml]
     max_epochs: 10
     overrides: {<<: *distil_edge_student_stride4, model.init_args.lambda_kd: 0.0}
-  - name: edge_student_stride4_no_kd_10_epochs  # the edge student's own config, from labels alone
+  - name: edge_student_stride4_no_kd_10_epochs  # the edge student's own config then, from labels alone
     configs: [edge_student.yaml]
     max_epochs: 10
-    overrides: {data.init_args.copy_paste: 0.0}
+    overrides: {model.init_args.model: edgenavmamba_student_nossm_stride4, data.init_args.copy_paste: 0.0}
   # The KL term for the last 4 of the 24 epochs only (kd_start_epoch 20). In the 10-epoch rows KD
   # slowed the start (val mAP@0.5 0.70 against 0.89 after one epoch, the KL term alone as much as
   # both), and a KD epoch costs 2.6x a no-KD one; so the student learns from labels, then the
