@@ -768,7 +768,7 @@ TABLES: dict[str, Callable[[], str | None]] = {
     "int8_sensitivity": int8_sensitivity_table,
     "edge": _bench_table("edge_bench"),
     "edge_bench_dfl": _bench_table("edge_bench_dfl"),
-    "edge_bench_vs_previous": _bench_table("edge_bench_vs_previous"),  # the shipped edge student against the file before it
+    "edge_bench_vs_previous": _bench_table("edge_bench_vs_previous"),  # the edge student against the file before it
     "edge_summary": edge_summary_table,  # the README's: one thread, fp32 beside int8
     "edge_variants": _bench_table("edge_variants_bench"),  # the paper's student against the strided ones
     "nav_throughput": nav_throughput_table,
