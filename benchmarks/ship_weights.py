@@ -43,11 +43,12 @@ TOLERANCE = 0.005
 SHIPPED_AS = {"edge_student": (EDGE_STUDENT, ("onnx", "ckpt")),
               "student": ("edgenavmamba_student", ("ckpt",)),
               "teacher": ("edgenavmamba_teacher", ("ckpt",)),
-              "teacher_stride4": ("edgenavmamba_teacher_stride4", ("ckpt",))}  # fmt: skip
+              "teacher_stride4": ("edgenavmamba_teacher_stride4", ("ckpt",)),
+              "teacher_dfl": ("edgenavmamba_teacher_dfl", ("ckpt",))}  # fmt: skip
 #: Checkpoints stored in float16 (half the bytes; loading casts back to float32). The teachers are
 #: the zoo's largest files and are only fine-tuned or distilled from, never deployed; a stored copy
 #: is evaluated and must agree with the float32 checkpoint it came from.
-STORED_AS = {"teacher": torch.float16, "teacher_stride4": torch.float16}
+STORED_AS = {"teacher": torch.float16, "teacher_stride4": torch.float16, "teacher_dfl": torch.float16}
 
 
 def run_config(checkpoint: Path) -> str | None:
@@ -159,6 +160,7 @@ def main() -> int:
     parser.add_argument("--student", type=Path, help="checkpoint to ship as edgenavmamba_student (the paper's)")
     parser.add_argument("--teacher", type=Path, help="checkpoint to ship as edgenavmamba_teacher")
     parser.add_argument("--teacher-stride4", type=Path, help="checkpoint to ship as edgenavmamba_teacher_stride4")
+    parser.add_argument("--teacher-dfl", type=Path, help="checkpoint to ship as edgenavmamba_teacher_dfl")
     parser.add_argument("--image-size", type=int, default=224)
     parser.add_argument("--test", action="store_true", help="also score each checkpoint on the data's test split")
     parser.add_argument("--out", type=Path, default=RESULTS / "shipped_weights.json")

@@ -29,6 +29,8 @@ def _checkpoint(tmp_path: Path, model: str, model_kwargs: dict) -> tuple[Path, D
         ("edgenavmamba_student_hybrid", {"use_ssm": False, "head_stride": 4, "head_box_bins": 16}, EDGE_STUDENT),
         # recipes/kd.yaml's teacher_head_stride_4
         ("edgenavmamba_teacher", {"head_stride": 4}, SHIP.SHIPPED_AS["teacher_stride4"][0]),
+        # recipes/kd.yaml's teacher_dfl
+        ("edgenavmamba_teacher", {"head_stride": 4, "head_box_bins": 16}, SHIP.SHIPPED_AS["teacher_dfl"][0]),
     ],
 )
 def test_a_checkpoint_trained_with_kwargs_ships_as_the_variant_they_spell(
