@@ -100,14 +100,15 @@ def test_the_leads_study_runs_the_shipped_budget_with_one_change_a_row() -> None
     names += ["lead_no_ssm_head_stride_4", "lead_no_ssm_head_stride_4_seed1", "lead_no_ssm_head_stride_4_seed2"]
     names += ["lead_head_stride_4_seed1", "lead_head_stride_4_seed2"]
     names += ["lead_copy_paste", "lead_copy_paste_seed1", "lead_copy_paste_seed2", "lead_dfl_seed1",
-              "lead_dfl_seed2", "lead_dfl"]  # fmt: skip
+              "lead_dfl_seed2", "lead_dfl", "lead_dfl_narrow"]  # fmt: skip
     assert [r.name for r in runs] == names
     assert study.max_epochs == 24 and study.split == "test" and not study.navigate
     assert all(r.configs == ["edge_student.yaml"] for r in runs)
     assert [r.overrides.get("seed_everything", 0) for r in runs[:6]] == [0, 1, 2, 0, 1, 2]
     assert all(r.overrides["model.init_args.lr"] == 2.0e-3 for r in runs)
-    assert [r.overrides.get("seed_everything", 0) for r in runs[-8:-6]] == [1, 2]
-    assert all(r.overrides["model.init_args.model_kwargs"] == {"head_stride": 4} for r in runs[-8:-6])
+    stride_4 = [r for r in runs if r.name in ("lead_head_stride_4_seed1", "lead_head_stride_4_seed2")]
+    assert [r.overrides.get("seed_everything", 0) for r in stride_4] == [1, 2]
+    assert all(r.overrides["model.init_args.model_kwargs"] == {"head_stride": 4} for r in stride_4)
     copy_paste = [r.overrides["data.init_args.copy_paste"] for r in runs]
     assert copy_paste == [0.5 if r.name.startswith(("lead_copy_paste", "lead_dfl")) else 0.0 for r in runs]
     # Copy-paste is one change on the edge student's own row.
@@ -122,15 +123,21 @@ def test_the_leads_study_runs_the_shipped_budget_with_one_change_a_row() -> None
     for suffix in ("", "_seed1", "_seed2"):
         dfl = by_name[f"lead_dfl{suffix}"].overrides
         assert dfl == {**by_name[f"lead_copy_paste{suffix}"].overrides, "model.init_args.model_kwargs": kwargs}
+    # The narrow row is one change on the shipped DFL row: stage 4's width.
+    narrow = {**kwargs, "dims": [32, 64, 128, 192]}
+    shipped_dfl = by_name["lead_dfl"].overrides
+    assert by_name["lead_dfl_narrow"].overrides == {**shipped_dfl, "model.init_args.model_kwargs": narrow}
 
 
 @pytest.mark.parametrize("name", ["study", "leads", "edge_student_seeds", "kd"])
 def test_recipe_rows_on_the_edge_students_config_pin_its_copy_paste_share(name: str) -> None:
-    """edge_student.yaml's copy-paste share came after these studies ran: each row on it pins the
-    share it trained with, so a re-run repeats its record."""
+    """edge_student.yaml's copy-paste share and variant came after these studies ran: each row on it
+    pins the share and the variant it trained with, so a re-run repeats its record."""
     study, _ = load_study(f"recipes/{name}.yaml")
     on_edge_config = [r for r in study.runs if "edge_student.yaml" in r.configs]
     assert on_edge_config and all("data.init_args.copy_paste" in r.overrides for r in on_edge_config)
+    # and the variant: edge_student.yaml's has moved twice since (to the no-SSM stride-4 student, then DFL)
+    assert all("model.init_args.model" in r.overrides for r in on_edge_config)
 
 
 def test_the_kd_study_pairs_each_distilled_student_with_the_shipped_teacher_on_its_grid() -> None:

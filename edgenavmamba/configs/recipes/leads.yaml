@@ -78,3 +78,9 @@ runs:
   - name: lead_dfl
     configs: [edge_student.yaml]
     overrides: *dfl
+  # The moonshot's budget: a quarter of the peer's 2.58M parameters is 645k, and the DFL student has
+  # 738,420, 55% of them in stage 4 (7x7 tokens at 224 px, 2% of the MACs). Stage 4 at 192
+  # channels in place of 256: 581,492 params, 0.207 GMACs. Not trained yet.
+  - name: lead_dfl_narrow
+    configs: [edge_student.yaml]
+    overrides: {<<: *dfl, model.init_args.model_kwargs: {use_ssm: false, head_stride: 4, head_box_bins: 16, dims: [32, 64, 128, 192]}}
