@@ -641,6 +641,8 @@ _EDGE = dict(scan_strides=STRIDED_SCANS, norm_layer="batchnorm", delta_activatio
 _HYBRID = dict(scan_strides=STRIDED_SCANS, delta_activation="elu_plus_one", use_ssm=(False, True, True, True))
 #: Box sides as distributions over 16 bins of 8 px (DetectionHead), trained with the DFL term.
 _DFL = dict(head_box_bins=16)
+#: The edge students' body: conv-only blocks, the head on the stride-4 map (small boxes).
+_NOSSM_STRIDE4 = dict(use_ssm=False, head_stride=4)
 #: The dense-head student: the hybrid with ReLU and dense 3x3 head convs, for int8.
 _DENSE_HEAD = dict(**_HYBRID, conv_act="relu", head_conv="dense", head_dim=48)
 
@@ -707,7 +709,7 @@ def edgenavmamba_student_nossm_stride4(pretrained: bool = False, **kwargs) -> Ed
     """The no-SSM student with its head on the stride-4 map: the edge default until the DFL head
     (``edgenavmamba_student_dfl``). At 24 epochs it beats every SSM student on test mAP over 3
     seeds, and is faster (docs/ablations.md, "The leads at 24 epochs")."""
-    args = {**_STUDENT, "use_ssm": False, "head_stride": 4, **kwargs}
+    args = {**_STUDENT, **_NOSSM_STRIDE4, **kwargs}
     return _create_edgenavmamba("edgenavmamba_student_nossm_stride4", pretrained, **args)
 
 
@@ -716,7 +718,7 @@ def edgenavmamba_student_dfl(pretrained: bool = False, **kwargs) -> EdgeNavMamba
     """The no-SSM stride-4 student with each box side a distribution (DFL): the edge default
     (``edgenavmamba/weights/edgenavmamba_student_dfl.*``). It lifts test mAP@0.5:0.95 over one
     distance per side at the same recipe and seeds (docs/ablations.md, "Box sides as distributions")."""
-    args = {**_STUDENT, "use_ssm": False, "head_stride": 4, **_DFL, **kwargs}
+    args = {**_STUDENT, **_NOSSM_STRIDE4, **_DFL, **kwargs}
     return _create_edgenavmamba("edgenavmamba_student_dfl", pretrained, **args)
 
 
