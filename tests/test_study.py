@@ -100,7 +100,7 @@ def test_the_leads_study_runs_the_shipped_budget_with_one_change_a_row() -> None
     names += ["lead_no_ssm_head_stride_4", "lead_no_ssm_head_stride_4_seed1", "lead_no_ssm_head_stride_4_seed2"]
     names += ["lead_head_stride_4_seed1", "lead_head_stride_4_seed2"]
     names += ["lead_copy_paste", "lead_copy_paste_seed1", "lead_copy_paste_seed2", "lead_dfl_seed1",
-              "lead_dfl_seed2", "lead_dfl", "lead_dfl_narrow"]  # fmt: skip
+              "lead_dfl_seed2", "lead_dfl", "lead_dfl_narrow", "lead_dfl_task_aligned"]  # fmt: skip
     assert [r.name for r in runs] == names
     assert study.max_epochs == 24 and study.split == "test" and not study.navigate
     assert all(r.configs == ["edge_student.yaml"] for r in runs)
@@ -127,6 +127,8 @@ def test_the_leads_study_runs_the_shipped_budget_with_one_change_a_row() -> None
     narrow = {**kwargs, "dims": [32, 64, 128, 192]}
     shipped_dfl = by_name["lead_dfl"].overrides
     assert by_name["lead_dfl_narrow"].overrides == {**shipped_dfl, "model.init_args.model_kwargs": narrow}
+    aligned = {"model.init_args.assigner": "task_aligned", "model.init_args.box_loss": "ciou"}
+    assert by_name["lead_dfl_task_aligned"].overrides == {**shipped_dfl, **aligned}
 
 
 @pytest.mark.parametrize("name", ["study", "leads", "edge_student_seeds", "kd"])

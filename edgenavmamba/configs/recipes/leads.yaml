@@ -84,3 +84,9 @@ runs:
   - name: lead_dfl_narrow
     configs: [edge_student.yaml]
     overrides: {<<: *dfl, model.init_args.model_kwargs: {use_ssm: false, head_stride: 4, head_box_bins: 16, dims: [32, 64, 128, 192]}}
+  # Task-aligned assignment (TOOD / YOLOv8) with CIoU on the DFL head, the peer's pairing: one change
+  # on the shipped DFL row. At the recipe study's 6 epochs it scored +0.003 / +0.003 over centre
+  # sampling with GIoU (recipe_task_aligned). Not trained yet.
+  - name: lead_dfl_task_aligned
+    configs: [edge_student.yaml]
+    overrides: {<<: *dfl, model.init_args.assigner: task_aligned, model.init_args.box_loss: ciou}
