@@ -343,9 +343,10 @@ def test_task_aligned_assignment_picks_the_best_aligned_cells_inside_each_box() 
 
 @pytest.mark.parametrize("assigner", ["centre", "task_aligned"])
 @pytest.mark.parametrize("box_loss", ["giou", "ciou"])
-def test_every_assigner_and_box_loss_trains(assigner: str, box_loss: str) -> None:
+@pytest.mark.parametrize("box_bins", [None, 16])  # one distance per side, or the DFL head
+def test_every_assigner_and_box_loss_trains(assigner: str, box_loss: str, box_bins: int | None) -> None:
     torch.manual_seed(0)
-    model = create_detector("edgenavmamba_tiny", num_classes=3)
+    model = create_detector("edgenavmamba_tiny", num_classes=3, **({"head_box_bins": box_bins} if box_bins else {}))
     criterion = DetectionLoss(assigner=assigner, box_loss=box_loss)
     images = torch.randn(2, 3, SIZE, SIZE)
     targets = [
@@ -355,11 +356,13 @@ def test_every_assigner_and_box_loss_trains(assigner: str, box_loss: str) -> Non
     optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
     losses = []
     for _ in range(15):
-        loss = criterion(model(images), targets, (SIZE, SIZE))["loss"]
+        predictions, box_logits = model.forward_head(model.forward_features(images), (SIZE, SIZE), True)
+        terms = criterion(predictions, targets, (SIZE, SIZE), box_logits)
+        assert ("dfl" in terms) == (box_bins is not None)
         optimizer.zero_grad()
-        loss.backward()
+        terms["loss"].backward()
         optimizer.step()
-        losses.append(float(loss))
+        losses.append(float(terms["loss"]))
     assert all(np.isfinite(losses)) and losses[-1] < losses[0]
 
 
