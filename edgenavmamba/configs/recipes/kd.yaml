@@ -129,7 +129,8 @@ runs:
   # (recipes/leads.yaml's lead_dfl: test 0.985 / 0.915 at seed 1, above teacher_head_stride_4's
   # 0.985 / 0.912), so the teacher stays at least as accurate as the student it teaches. 20 epochs
   # in place of 24, for the 4 h teacher budget: teacher_head_stride_4 took about 10 min an epoch
-  # here. It resumes across sessions to the same result (EpochSeededSampler).
+  # here. It resumes across sessions to the same result (EpochSeededSampler). Test 0.989 / 0.927
+  # (val 0.986 / 0.934 at epoch 16 of 20; 158 fit min); it ships as edgenavmamba_teacher_dfl.
   - name: teacher_dfl
     configs: [teacher.yaml, recipes/converging.yaml]
     max_epochs: 20
