@@ -21,6 +21,7 @@ from edgenavmamba.weights import (
     EDGE_STUDENT_ONNX,
     STUDENT_CKPT,
     TEACHER_CKPT,
+    TEACHER_DFL_CKPT,
     TEACHER_STRIDE4_CKPT,
     WEIGHTS_DIR,
     policy_onnx,
@@ -28,7 +29,8 @@ from edgenavmamba.weights import (
 )
 
 SCENARIOS = ("one_box", "two_boxes", "three_boxes")
-DETECTORS = (EDGE_STUDENT_ONNX, EDGE_STUDENT_CKPT, EDGE_STUDENT_INT8, STUDENT_CKPT, TEACHER_CKPT, TEACHER_STRIDE4_CKPT)
+DETECTORS = (EDGE_STUDENT_ONNX, EDGE_STUDENT_CKPT, EDGE_STUDENT_INT8, STUDENT_CKPT, TEACHER_CKPT, TEACHER_STRIDE4_CKPT,
+             TEACHER_DFL_CKPT)  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -55,19 +57,20 @@ def test_the_zoo_is_what_the_default_paths_need() -> None:
     files = [p for p in WEIGHTS_DIR.iterdir() if p.is_file() and p.suffix != ".py"]
     assert {p.name for p in files} == policies | detectors | {"README.md"}
     total = sum(p.stat().st_size for p in files)
-    assert total <= 25e6, f"the package's weights take {total / 1e6:.1f} MB, over 25 MB"
+    assert total <= 30e6, f"the package's weights take {total / 1e6:.1f} MB, over 30 MB"
 
 
 def test_every_shipped_detector_has_a_card_naming_its_variant() -> None:
     variants = {EDGE_STUDENT_ONNX: EDGE_STUDENT, EDGE_STUDENT_CKPT: EDGE_STUDENT,
                 EDGE_STUDENT_INT8: EDGE_STUDENT, STUDENT_CKPT: "edgenavmamba_student",
-                TEACHER_CKPT: "edgenavmamba_teacher", TEACHER_STRIDE4_CKPT: "edgenavmamba_teacher_stride4"}  # fmt: skip
+                TEACHER_CKPT: "edgenavmamba_teacher", TEACHER_STRIDE4_CKPT: "edgenavmamba_teacher_stride4",
+                TEACHER_DFL_CKPT: "edgenavmamba_teacher_dfl"}  # fmt: skip
     for path, variant in variants.items():
         card = json.loads(path.with_name(path.name + ".json").read_text())
         assert card["variant"] == variant and card["classes"] == ["red", "blue", "black"]
         assert card["input"]["shape"] == [1, 3, 224, 224]
         assert "-dirty" not in card["git_commit"], f"{path.name}: exported from a clean commit"
-    for ckpt in (EDGE_STUDENT_CKPT, STUDENT_CKPT, TEACHER_CKPT, TEACHER_STRIDE4_CKPT):
+    for ckpt in (EDGE_STUDENT_CKPT, STUDENT_CKPT, TEACHER_CKPT, TEACHER_STRIDE4_CKPT, TEACHER_DFL_CKPT):
         assert ckpt.stat().st_size < 12e6, "weights only: no optimizer state"
         module = load_detector_checkpoint(ckpt)  # weights_only=True, strict
         create_detector(module.hparams.model).load_state_dict(module.model.state_dict())
@@ -124,6 +127,16 @@ def test_the_papers_student_finds_the_boxes_of_unseen_images(small_set: Path) ->
     result = evaluate(STUDENT_CKPT, small_set)  # val 0.965 / 0.884 on the 550 val images
     assert result["images"] == 24
     assert result["map50"] >= 0.85 and result["map50_95"] >= 0.6, result
+
+
+def test_the_dfl_teacher_finds_the_boxes_of_unseen_images(small_set: Path) -> None:
+    from edgenavmamba.evaluate import evaluate
+
+    teacher, student = evaluate(TEACHER_DFL_CKPT, small_set), evaluate(EDGE_STUDENT_ONNX, small_set)
+    assert teacher["images"] == 24
+    assert teacher["map50"] >= 0.85 and teacher["map50_95"] >= 0.6, teacher
+    # at least as accurate as its student on 550 test images; 24 images leave room for noise
+    assert teacher["map50_95"] >= student["map50_95"] - 0.03, (teacher, student)
 
 
 def test_the_one_box_policy_reaches_the_goal_on_fixed_seeds(tmp_path: Path, monkeypatch, capsys) -> None:

@@ -267,7 +267,7 @@ def test_cli_errors_are_one_line(shapes: Path, tmp_path: Path, monkeypatch, caps
 
 @pytest.mark.parametrize(
     ("model_kwargs", "shipped_teacher"),
-    [(None, "edgenavmamba_teacher.ckpt"), ({"use_ssm": False, "head_stride": 4}, "edgenavmamba_teacher_stride4.ckpt")],
+    [(None, "edgenavmamba_teacher.ckpt"), ({"use_ssm": False, "head_stride": 4}, "edgenavmamba_teacher_dfl.ckpt")],
 )
 def test_a_fresh_clone_distils_from_the_shipped_teacher_on_the_students_grid(
     model_kwargs: dict | None, shipped_teacher: str, shapes: Path, tmp_path: Path, monkeypatch, caplog

@@ -37,7 +37,8 @@ from edgenavmamba.weights import EDGE_STUDENT, WEIGHTS_DIR
 #: ``edgenav bench``'s result file; the project's table (benchmarks/results/) only when --out names it.
 DEFAULT_OUT = Path("runs/bench/edge_bench.json")
 #: The shipped detectors ``edgenav bench`` times by default (a checkpoint is exported on the fly).
-SHIPPED = ("edgenavmamba_teacher", "edgenavmamba_teacher_stride4", "edgenavmamba_student", EDGE_STUDENT)
+SHIPPED = ("edgenavmamba_teacher", "edgenavmamba_teacher_stride4", "edgenavmamba_teacher_dfl", "edgenavmamba_student",
+           EDGE_STUDENT)  # fmt: skip
 BYTES_PER_MB = 2**20
 _PROFILES: dict[tuple, Any] = {}
 RATIO_KEYS = ("latency_ms_p50", "cpu_ms_per_inference", "params", "file_mb", "macs_no_scan", "macs_with_scan",

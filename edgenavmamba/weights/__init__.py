@@ -25,8 +25,10 @@ STUDENT_CKPT = WEIGHTS_DIR / "edgenavmamba_student.ckpt"
 TEACHER_CKPT = WEIGHTS_DIR / "edgenavmamba_teacher.ckpt"
 #: The teacher with its head on the edge student's stride-4 grid (weights-only checkpoint).
 TEACHER_STRIDE4_CKPT = WEIGHTS_DIR / "edgenavmamba_teacher_stride4.ckpt"
+#: The teacher on the stride-4 grid with the edge student's DFL box head: the most accurate shipped detector.
+TEACHER_DFL_CKPT = WEIGHTS_DIR / "edgenavmamba_teacher_dfl.ckpt"
 #: The shipped teacher for each head grid (stride in pixels): the logit term of KD matches cell for cell.
-SHIPPED_TEACHERS = {8: TEACHER_CKPT, 4: TEACHER_STRIDE4_CKPT}
+SHIPPED_TEACHERS = {8: TEACHER_CKPT, 4: TEACHER_DFL_CKPT}
 
 
 #: The shipped policy that plays each scenario: one policy, trained on three boxes, plays all three
