@@ -780,6 +780,7 @@ TABLES: dict[str, Callable[[], str | None]] = {
     "detector_accuracy_seed7": _detector_accuracy_table("detector_accuracy_seed7"),
     "detector_accuracy_seed7_shipped": _detector_accuracy_table("detector_accuracy_seed7_shipped"),
     "detector_accuracy_seed7_dfl": _detector_accuracy_table("detector_accuracy_seed7_dfl"),
+    "detector_accuracy_seed7_teacher": _detector_accuracy_table("detector_accuracy_seed7_teacher"),
     "recipes": _recipes_table("recipes", {**HYBRID, "model.init_args.lr": 1e-3}, "the hybrid at lr 1e-3"),
     "recipe_leads": _recipes_table("recipe_leads", {**HYBRID, "model.init_args.lr": 2e-3}, "the hybrid at lr 2e-3"),
     "edge_student_seeds": edge_student_seeds_table,
