@@ -70,7 +70,7 @@ def test_every_shipped_detector_has_a_card_naming_its_variant() -> None:
         assert card["variant"] == variant and card["classes"] == ["red", "blue", "black"]
         assert card["input"]["shape"] == [1, 3, 224, 224]
         assert "-dirty" not in card["git_commit"], f"{path.name}: exported from a clean commit"
-    for ckpt in (EDGE_STUDENT_CKPT, STUDENT_CKPT, TEACHER_CKPT, TEACHER_STRIDE4_CKPT, TEACHER_DFL_CKPT):
+    for ckpt in (path for path in variants if path.suffix == ".ckpt"):
         assert ckpt.stat().st_size < 12e6, "weights only: no optimizer state"
         module = load_detector_checkpoint(ckpt)  # weights_only=True, strict
         create_detector(module.hparams.model).load_state_dict(module.model.state_dict())
