@@ -90,3 +90,10 @@ runs:
   - name: lead_dfl_task_aligned
     configs: [edge_student.yaml]
     overrides: {<<: *dfl, model.init_args.assigner: task_aligned, model.init_args.box_loss: ciou}
+  # The narrow student at 36 epochs, the most the 90-min student budget holds at its 2.3 min an
+  # epoch here: does a longer schedule raise the plateau that the 24-epoch rows reach from epoch 18
+  # on (val mAP@0.5:0.95 within 0.002 of their last)?
+  - name: lead_dfl_narrow_36_epochs
+    configs: [edge_student.yaml]
+    max_epochs: 36
+    overrides: {<<: *dfl, model.init_args.model_kwargs: {use_ssm: false, head_stride: 4, head_box_bins: 16, dims: [32, 64, 128, 192]}}
