@@ -80,7 +80,8 @@ runs:
     overrides: *dfl
   # The moonshot's budget: a quarter of the peer's 2.58M parameters is 645k, and the DFL student has
   # 738,420, 55% of them in stage 4 (7x7 tokens at 224 px, 2% of the MACs). Stage 4 at 192
-  # channels in place of 256: 581,492 params, 0.207 GMACs. Not trained yet.
+  # channels in place of 256: 581,492 params, 0.207 GMACs. Test 0.983 / 0.920 (val 0.982 / 0.921,
+  # above lead_dfl's 0.918) in 63.7 fit min: as accurate at 79% of the parameters.
   - name: lead_dfl_narrow
     configs: [edge_student.yaml]
     overrides: {<<: *dfl, model.init_args.model_kwargs: {use_ssm: false, head_stride: 4, head_box_bins: 16, dims: [32, 64, 128, 192]}}
@@ -90,10 +91,10 @@ runs:
   - name: lead_dfl_task_aligned
     configs: [edge_student.yaml]
     overrides: {<<: *dfl, model.init_args.assigner: task_aligned, model.init_args.box_loss: ciou}
-  # The narrow student at 36 epochs, the most the 90-min student budget holds at its 2.3 min an
-  # epoch here: does a longer schedule raise the plateau that the 24-epoch rows reach from epoch 18
-  # on (val mAP@0.5:0.95 within 0.002 of their last)?
-  - name: lead_dfl_narrow_36_epochs
+  # The narrow student at 32 epochs, the most the 90-min student budget holds at the 2.65 min an
+  # epoch lead_dfl_narrow took here (63.7 min for 24): does a longer schedule raise the plateau the
+  # 24-epoch rows reach from epoch 18 on (val mAP@0.5:0.95 within 0.003 of their last)?
+  - name: lead_dfl_narrow_32_epochs
     configs: [edge_student.yaml]
-    max_epochs: 36
+    max_epochs: 32
     overrides: {<<: *dfl, model.init_args.model_kwargs: {use_ssm: false, head_stride: 4, head_box_bins: 16, dims: [32, 64, 128, 192]}}
