@@ -23,6 +23,7 @@ VARIANTS = [
     "edgenavmamba_student_hybrid",
     "edgenavmamba_student_nossm_stride4",
     "edgenavmamba_student_dfl",
+    "edgenavmamba_student_dfl_narrow",
     "edgenavmamba_teacher_dfl",
     "edgenavmamba_student_dense_head",
     "edgenavmamba_tiny",
@@ -46,7 +47,7 @@ def test_output_and_feature_shapes(name: str) -> None:
     assert [tuple(f.shape[-2:]) for f in features] == [(64 // s, 96 // s) for s in (4, 8, 16, 32)]
     # the head's grid (stride 8, or 4), 4 box coordinates + objectness + 3 class logits per cell
     stride = model.head.stride
-    assert stride == (4 if name.endswith(("stride4", "_dfl")) else 8)
+    assert stride == (4 if "stride4" in name or "_dfl" in name else 8)
     assert predictions.shape == (2, (64 // stride) * (96 // stride), 4 + 1 + 3)
     torch.testing.assert_close(model(images), predictions)
 
@@ -82,6 +83,14 @@ def test_the_dfl_variants_are_the_stride_4_networks_with_box_bins() -> None:
     shapes = {k: v.shape for k, v in trained.state_dict().items()}
     assert {k: v.shape for k, v in student.state_dict().items()} == shapes
     assert count_params(student) == 738_420
+    narrow = create_detector("edgenavmamba_student_dfl_narrow")  # lead_dfl_narrow's architecture
+    as_trained = create_detector(
+        "edgenavmamba_student_hybrid", use_ssm=False, head_stride=4, head_box_bins=16, dims=[32, 64, 128, 192]
+    )
+    assert {k: v.shape for k, v in narrow.state_dict().items()} == {
+        k: v.shape for k, v in as_trained.state_dict().items()
+    }
+    assert count_params(narrow) == 581_492 < 645_000  # a quarter of the peer's 2.58M
     teacher = create_detector("edgenavmamba_teacher_dfl")
     assert (teacher.head.stride, teacher.head.box_bins) == (4, 16)
     as_trained = create_detector("edgenavmamba_teacher", head_stride=4, head_box_bins=16)  # kd.yaml's teacher_dfl

@@ -626,6 +626,7 @@ default_cfgs = generate_default_cfgs(
         "edgenavmamba_student_hybrid": _cfg(),
         "edgenavmamba_student_nossm_stride4": _cfg(),
         "edgenavmamba_student_dfl": _cfg(),
+        "edgenavmamba_student_dfl_narrow": _cfg(),
         "edgenavmamba_teacher_dfl": _cfg(),
         "edgenavmamba_student_dense_head": _cfg(),
         "edgenavmamba_tiny": _cfg(),
@@ -720,6 +721,15 @@ def edgenavmamba_student_dfl(pretrained: bool = False, **kwargs) -> EdgeNavMamba
     distance per side at the same recipe and seeds (docs/ablations.md, "Box sides as distributions")."""
     args = {**_STUDENT, **_NOSSM_STRIDE4, **_DFL, **kwargs}
     return _create_edgenavmamba("edgenavmamba_student_dfl", pretrained, **args)
+
+
+@register_model
+def edgenavmamba_student_dfl_narrow(pretrained: bool = False, **kwargs) -> EdgeNavMamba:
+    """The DFL student with stage 4 at 192 channels in place of 256: 581,492 params, under the
+    moonshot's 645k, as accurate on test mAP@0.5:0.95 at 24 epochs (``lead_dfl_narrow`` in
+    recipes/leads.yaml; stage 4 holds most of the parameters and few of the MACs)."""
+    args = {**_STUDENT, "dims": (32, 64, 128, 192), **_NOSSM_STRIDE4, **_DFL, **kwargs}
+    return _create_edgenavmamba("edgenavmamba_student_dfl_narrow", pretrained, **args)
 
 
 @register_model
