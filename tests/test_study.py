@@ -9,7 +9,7 @@ import yaml
 
 from edgenavmamba.ablate import check_run_folder, fit_arguments, load_study, run_overlay, selection_score
 from edgenavmamba.errors import EdgeNavError
-from edgenavmamba.weights import TEACHER_CKPT, TEACHER_STRIDE4_CKPT
+from edgenavmamba.weights import TEACHER_CKPT, TEACHER_DFL_CKPT, TEACHER_STRIDE4_CKPT
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -101,6 +101,7 @@ def test_the_leads_study_runs_the_shipped_budget_with_one_change_a_row() -> None
     names += ["lead_head_stride_4_seed1", "lead_head_stride_4_seed2"]
     names += ["lead_copy_paste", "lead_copy_paste_seed1", "lead_copy_paste_seed2", "lead_dfl_seed1",
               "lead_dfl_seed2", "lead_dfl", "lead_dfl_narrow", "lead_dfl_task_aligned"]  # fmt: skip
+    names += ["lead_dfl_narrow_32_epochs"]
     assert [r.name for r in runs] == names
     assert study.max_epochs == 24 and study.split == "test" and not study.navigate
     assert all(r.configs == ["edge_student.yaml"] for r in runs)
@@ -127,6 +128,9 @@ def test_the_leads_study_runs_the_shipped_budget_with_one_change_a_row() -> None
     narrow = {**kwargs, "dims": [32, 64, 128, 192]}
     shipped_dfl = by_name["lead_dfl"].overrides
     assert by_name["lead_dfl_narrow"].overrides == {**shipped_dfl, "model.init_args.model_kwargs": narrow}
+    longer = by_name["lead_dfl_narrow_32_epochs"]  # the narrow row for the most epochs the 90-min budget holds
+    assert longer.overrides == by_name["lead_dfl_narrow"].overrides and longer.max_epochs == 32
+    assert [r.name for r in runs if r.max_epochs is not None] == ["lead_dfl_narrow_32_epochs"]
     aligned = {"model.init_args.assigner": "task_aligned", "model.init_args.box_loss": "ciou"}
     assert by_name["lead_dfl_task_aligned"].overrides == {**shipped_dfl, **aligned}
 
@@ -158,7 +162,10 @@ def test_the_kd_study_pairs_each_distilled_student_with_the_shipped_teacher_on_i
         "edge_student_stride4_no_kd_10_epochs",
     ]
     # Each distils from its grid's shipped teacher: teacher_edge_recipe's or teacher_head_stride_4's best.
-    on_its_grid = {"edgenavmamba_student_nossm_stride4": TEACHER_STRIDE4_CKPT}
+    on_its_grid = {
+        "edgenavmamba_student_nossm_stride4": TEACHER_STRIDE4_CKPT,
+        "edgenavmamba_student_dfl_narrow": TEACHER_DFL_CKPT,  # the box-side term needs the teacher's bins
+    }
     for student in distilled:
         shipped = on_its_grid.get(student.overrides.get("model.init_args.model"), TEACHER_CKPT)
         assert (ROOT / student.overrides["model.init_args.teacher_checkpoint"]).resolve() == shipped.resolve()
@@ -166,12 +173,21 @@ def test_the_kd_study_pairs_each_distilled_student_with_the_shipped_teacher_on_i
         assert student.configs == ["student.yaml", "recipes/converging.yaml"] and student.max_epochs in (None, 10)
     assert "edge_student_stride4_kd" in {s.name for s in distilled}  # the edge student, from the teacher on its grid
     late = [s for s in distilled if "model.init_args.kd_start_epoch" in s.overrides]
-    assert [s.name for s in late] == ["edge_student_stride4_late_kl", "edge_student_stride4_late_kl_control"]
+    assert [s.name for s in late] == [
+        "edge_student_stride4_late_kl",
+        "edge_student_stride4_late_kl_control",
+        "edge_student_narrow_late_ld",
+    ]
     assert late[0].max_epochs is None and late[0].overrides["model.init_args.kd_start_epoch"] == 20
     # The control never switches KD on (24 epochs), and is otherwise late_kl's seed 0.
     control = late[1].overrides
     assert control["model.init_args.kd_start_epoch"] == study.max_epochs
     assert {**control, "model.init_args.kd_start_epoch": 20} == late[0].overrides
+    # LD: the box-side term alone, in the last 6 epochs, on lead_dfl_narrow's recipe (its control)
+    ld = late[2].overrides
+    assert ld["model.init_args.kd_start_epoch"] == 18 and late[2].max_epochs is None
+    assert [ld[f"model.init_args.{term}"] for term in ("lambda_box", "lambda_kd", "lambda_feat")] == [1.0, 0.0, 0.0]
+    assert ld["data.init_args.copy_paste"] == 0.5  # lead_dfl_narrow's, as edge_student.yaml's
     # The 10-epoch rows (KD within the student budget, and which term) share one budget with a no-KD row.
     short = [s for s in students if s.max_epochs == 10]
     assert {s.name for s in short} == {
@@ -224,6 +240,16 @@ def test_a_row_names_the_val_score_its_checkpoint_was_chosen_on() -> None:
             "recipes/kd.yaml",
             "edge_student_stride4_late_kl_control",
             {"model": "edgenavmamba_student_nossm_stride4", "kd_start_epoch": 24, "lambda_feat": 0.0},
+        ),
+        (
+            "recipes/kd.yaml",
+            "edge_student_narrow_late_ld",
+            {
+                "model": "edgenavmamba_student_dfl_narrow",
+                "lambda_box": 1.0,
+                "box_temperature": 10.0,
+                "kd_start_epoch": 18,
+            },
         ),
         (
             "recipes/kd.yaml",

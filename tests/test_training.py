@@ -179,6 +179,41 @@ def test_kd_start_epoch_trains_from_labels_alone_without_running_the_teacher(sha
             assert not teacher_calls and loss.item() == pytest.approx(detection.item(), rel=1e-6)
 
 
+def test_the_box_term_distils_the_teachers_box_side_bins(shapes: Path, tmp_path: Path) -> None:
+    bins = {"head_box_bins": 16}
+    teacher = DetectorModule(model="edgenavmamba_tiny", model_kwargs=bins)
+    path = save_checkpoint(teacher, tmp_path / "dfl_teacher.ckpt")
+    images, targets = batch_of(shapes)
+
+    def step_loss(lambda_box: float, like_teacher: bool) -> tuple[float, DistillationModule]:
+        torch.manual_seed(0)  # the same adapters in every module
+        module = DistillationModule(
+            teacher_checkpoint=str(path), model="edgenavmamba_tiny", model_kwargs=bins, lambda_box=lambda_box
+        )
+        if like_teacher:  # in eval mode too, so normalisation uses the teacher's statistics
+            module.model.load_state_dict(module.teacher.state_dict())
+            module.eval()
+        with pytest.warns(UserWarning):  # self.log outside a Trainer
+            loss = module.training_step((images, targets), 0)
+        loss.backward()
+        return loss.item(), module
+
+    # a student with the teacher's weights: the box term adds nothing (the same distributions)
+    assert step_loss(1.0, True)[0] == pytest.approx(step_loss(0.0, True)[0], rel=1e-6)
+    with_box, module = step_loss(1.0, False)
+    assert with_box > step_loss(0.0, False)[0]
+    box_channels = module.model.head.box_channels
+    assert module.model.head.predict.weight.grad[:box_channels].abs().sum() > 0
+
+
+def test_the_box_term_needs_a_teacher_with_the_students_bins(tmp_path: Path) -> None:
+    path = save_checkpoint(DetectorModule(model="edgenavmamba_tiny"), tmp_path / "teacher.ckpt")
+    with pytest.raises(CheckpointError, match="lambda_box distils box-side bins"):
+        DistillationModule(
+            teacher_checkpoint=str(path), model="edgenavmamba_tiny", model_kwargs={"head_box_bins": 16}, lambda_box=1.0
+        )
+
+
 def test_teacher_with_other_classes_is_refused(tmp_path: Path) -> None:
     other = DetectorModule(model="edgenavmamba_tiny", class_names=["cone", "ball", "box"])
     path = save_checkpoint(other, tmp_path / "other.ckpt")

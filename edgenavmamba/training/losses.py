@@ -250,7 +250,8 @@ class DetectionLoss(nn.Module):
 
 
 def kd_logit_loss(student_logits: Tensor, teacher_logits: Tensor, temperature: float, weights: Tensor) -> Tensor:
-    """``T^2 * KL(teacher || student)`` of the class distributions at temperature ``T``.
+    """``T^2 * KL(teacher || student)`` of the distributions over the last axis at temperature
+    ``T``: the class logits, or a box side's bins (then ``weights`` has one entry per side).
 
     Averaged over cells with ``weights`` (the teacher's objectness probability): the class
     logits of background cells carry no knowledge worth copying.

@@ -267,6 +267,8 @@ class DistillationModule(DetectorModule):
     """The student trained from ground truth and a frozen teacher.
 
     ``L = L_det + lambda_kd * T^2 * KL(teacher || student at T) + lambda_feat * MSE(adapter(s), t)``
+    ``+ lambda_box * T_box^2 * KL(teacher || student)`` of each box side's bins (localisation
+    distillation, Zheng et al. 2022), when both heads predict box sides as distributions.
 
     The teacher comes from a checkpoint and stays frozen: ``eval()`` whatever the trainer does,
     no gradients. 1x1 adapters map the student's stage maps to the teacher's widths; they are
@@ -276,7 +278,9 @@ class DistillationModule(DetectorModule):
         teacher_checkpoint: a DetectorModule checkpoint of the teacher.
         lambda_kd, temperature, lambda_feat: the distillation weights (paper: 1.0, 2.0, 0.25).
         feature_stages: which stages' maps to match (0-3, strides 4 to 32).
-        kd_start_epoch: epochs trained from labels alone before both KD terms switch on. The
+        lambda_box, box_temperature: the weight and temperature of the box-side term (LD's 10);
+            0 leaves it off. It needs a teacher with the student's ``head_box_bins``.
+        kd_start_epoch: epochs trained from labels alone before the KD terms switch on. The
             teacher's forward pass, most of a KD step's cost, is skipped in them.
         **kwargs: DetectorModule's arguments for the student.
     """
@@ -289,6 +293,8 @@ class DistillationModule(DetectorModule):
         lambda_feat: float = 0.25,
         feature_stages: list[int] = [1, 2, 3],  # noqa: B006 (jsonargparse needs a literal)
         kd_start_epoch: int = 0,
+        lambda_box: float = 0.0,
+        box_temperature: float = 10.0,
         **kwargs: Any,
     ) -> None:
         super().__init__(**kwargs)  # jsonargparse reads the student's arguments from DetectorModule
@@ -305,6 +311,13 @@ class DistillationModule(DetectorModule):
             raise CheckpointError(
                 f"{teacher_checkpoint}: the teacher's head predicts on the stride-{teacher.model.head.stride} grid, "
                 f"the student's on the stride-{self.model.head.stride} one; distil from a teacher with the same grid"
+            )
+        bins, teacher_bins = self.model.head.box_bins, teacher.model.head.box_bins
+        if lambda_box and (not bins or bins != teacher_bins):
+            raise CheckpointError(
+                f"{teacher_checkpoint}: lambda_box distils box-side bins, but the teacher's head has "
+                f"{teacher_bins or 'no'} bins and the student's {bins or 'none'}; set lambda_box: 0 "
+                "or distil a head_box_bins student from a teacher with the same bins"
             )
         self.teacher = teacher.model.requires_grad_(False).eval()
         self.feature_stages = list(feature_stages)
@@ -325,9 +338,11 @@ class DistillationModule(DetectorModule):
         features = self.model.forward_features(images)
         predictions, box_logits = self.predict_for_loss(features, images)
         losses = self.detection_loss(predictions, targets, images, box_logits)
+        lambda_box = self.hparams.lambda_box
         with torch.no_grad():
             teacher_features = self.teacher.forward_features(images)
-            teacher_predictions = self.teacher.forward_head(teacher_features, image_size).float()
+            teacher_predictions, teacher_box_logits = self.teacher.forward_head(teacher_features, image_size, True)
+            teacher_predictions = teacher_predictions.float()
         weights = teacher_predictions[..., 4].sigmoid()
         kd = kd_logit_loss(predictions[..., 5:], teacher_predictions[..., 5:], self.hparams.temperature, weights)
         feat = feature_loss(
@@ -337,6 +352,13 @@ class DistillationModule(DetectorModule):
         )
         total = losses["loss"] + self.hparams.lambda_kd * kd + self.hparams.lambda_feat * feat
         logs = {**{f"train/{k}": v for k, v in losses.items()}, "train/kd": kd.detach(), "train/feat": feat.detach()}
+        if lambda_box:  # each of a cell's four sides weighs as its objectness, as the class term's cells
+            side_weights = weights.unsqueeze(-1).expand(*weights.shape, 4)
+            box_kd = kd_logit_loss(
+                box_logits.float(), teacher_box_logits.float(), self.hparams.box_temperature, side_weights
+            )
+            total = total + lambda_box * box_kd
+            logs["train/box_kd"] = box_kd.detach()
         logs["train/loss"] = total.detach()
         self.log_dict(logs, batch_size=len(images), prog_bar=True)
         return total

@@ -138,3 +138,21 @@ runs:
       model.init_args.lr: 2.0e-3
       model.init_args.model_kwargs: {head_stride: 4, head_box_bins: 16}
       data.init_args.copy_paste: 0.5
+  # Localisation distillation (LD, Zheng et al. 2022) into the narrow DFL student
+  # (edgenavmamba_student_dfl_narrow, the moonshot's parameter budget): the box-side term alone,
+  # KL of each side's 16 bins at T 10 against the DFL teacher's (val mAP@0.5:0.95 0.934 against
+  # the student's 0.921), weighted as the DFL term. The teacher runs in the last 6 epochs only
+  # (kd_start_epoch 18, as late_kl), which fits the 90-min student budget: about 48 minutes from
+  # labels, then about 6.4 an epoch (late_kl's 2.4x a labels epoch), 86 in all. Its control is recipes/leads.yaml's lead_dfl_narrow (seed 0,
+  # the same recipe and epochs from labels alone). Not trained yet.
+  - name: edge_student_narrow_late_ld
+    configs: [student.yaml, recipes/converging.yaml]
+    overrides:
+      model.init_args.model: edgenavmamba_student_dfl_narrow
+      model.init_args.lr: 2.0e-3
+      model.init_args.teacher_checkpoint: edgenavmamba/weights/edgenavmamba_teacher_dfl.ckpt
+      model.init_args.lambda_kd: 0.0
+      model.init_args.lambda_feat: 0.0
+      model.init_args.lambda_box: 1.0
+      model.init_args.kd_start_epoch: 18
+      data.init_args.copy_paste: 0.5
