@@ -287,12 +287,16 @@ def test_fast_dev_run_of_every_config(configs, shapes: Path, teacher_ckpt: Path,
     assert main(args) == 0
 
 
-def test_cli_errors_are_one_line(shapes: Path, tmp_path: Path, monkeypatch, capsys) -> None:
+def test_cli_errors_are_one_line(shapes: Path, teacher_ckpt: Path, tmp_path: Path, monkeypatch, capsys) -> None:
     monkeypatch.chdir(tmp_path)
     base = ["fit", "--config", "student.yaml", *tiny_args(shapes), "--trainer.fast_dev_run", "true"]
     assert main([*base, "--model.init_args.teacher_checkpoint", "runs/other/best.ckpt"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "no such checkpoint" in err and "configs/teacher.yaml" in err
+    box_term = ["--model.init_args.teacher_checkpoint", str(teacher_ckpt), "--model.init_args.lambda_box", "1.0"]
+    assert main([*base, *box_term]) == 2  # neither head has box-side bins to distil
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "set lambda_box: 0" in err
     assert main(["fit", "--config", "studnet.yaml"]) == 2
     assert "not found; pass a YAML path or one of" in capsys.readouterr().err
     assert main(["fit", "--config", "teacher.yaml", *tiny_args(shapes), "--model.init_args.lamda", "2"]) == 2
