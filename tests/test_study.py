@@ -101,7 +101,7 @@ def test_the_leads_study_runs_the_shipped_budget_with_one_change_a_row() -> None
     names += ["lead_head_stride_4_seed1", "lead_head_stride_4_seed2"]
     names += ["lead_copy_paste", "lead_copy_paste_seed1", "lead_copy_paste_seed2", "lead_dfl_seed1",
               "lead_dfl_seed2", "lead_dfl", "lead_dfl_narrow", "lead_dfl_task_aligned"]  # fmt: skip
-    names += ["lead_dfl_narrow_32_epochs"]
+    names += ["lead_dfl_narrow_32_epochs", "lead_dfl_narrow_32_epochs_seed1", "lead_dfl_narrow_32_epochs_seed2"]
     assert [r.name for r in runs] == names
     assert study.max_epochs == 24 and study.split == "test" and not study.navigate
     assert all(r.configs == ["edge_student.yaml"] for r in runs)
@@ -130,7 +130,10 @@ def test_the_leads_study_runs_the_shipped_budget_with_one_change_a_row() -> None
     assert by_name["lead_dfl_narrow"].overrides == {**shipped_dfl, "model.init_args.model_kwargs": narrow}
     longer = by_name["lead_dfl_narrow_32_epochs"]  # the narrow row for the most epochs the 90-min budget holds
     assert longer.overrides == by_name["lead_dfl_narrow"].overrides and longer.max_epochs == 32
-    assert [r.name for r in runs if r.max_epochs is not None] == ["lead_dfl_narrow_32_epochs"]
+    assert [r.name for r in runs if r.max_epochs is not None] == names[-3:]
+    for seed in (1, 2):
+        seeded = {"seed_everything": seed, "data.init_args.seed": seed}
+        assert by_name[f"lead_dfl_narrow_32_epochs_seed{seed}"].overrides == {**longer.overrides, **seeded}
     aligned = {"model.init_args.assigner": "task_aligned", "model.init_args.box_loss": "ciou"}
     assert by_name["lead_dfl_task_aligned"].overrides == {**shipped_dfl, **aligned}
 

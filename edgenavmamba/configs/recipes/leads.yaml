@@ -93,8 +93,14 @@ runs:
     overrides: {<<: *dfl, model.init_args.assigner: task_aligned, model.init_args.box_loss: ciou}
   # The narrow student at 32 epochs, the most the 90-min student budget holds at the 2.65 min an
   # epoch lead_dfl_narrow took here (63.7 min for 24): does a longer schedule raise the plateau the
-  # 24-epoch rows reach from epoch 18 on (val mAP@0.5:0.95 within 0.003 of their last)?
+  # 24-epoch rows reach from epoch 18 on (val mAP@0.5:0.95 within 0.003 of their last)? Yes:
+  # test 0.986 / 0.925 (val 0.986 / 0.926), the best student on both, in 88.9 fit min.
   - name: lead_dfl_narrow_32_epochs
     configs: [edge_student.yaml]
     max_epochs: 32
     overrides: {<<: *dfl, model.init_args.model_kwargs: {use_ssm: false, head_stride: 4, head_box_bins: 16, dims: [32, 64, 128, 192]}}
+  - name: lead_dfl_narrow_32_epochs  # its spread at seeds 1 and 2: the moonshot's candidate to ship
+    configs: [edge_student.yaml]
+    max_epochs: 32
+    overrides: {<<: *dfl, model.init_args.model_kwargs: {use_ssm: false, head_stride: 4, head_box_bins: 16, dims: [32, 64, 128, 192]}}
+    seeds: [1, 2]  # lead_dfl_narrow_32_epochs_seed1, lead_dfl_narrow_32_epochs_seed2
