@@ -94,7 +94,7 @@ runs:
   # The narrow student at 32 epochs, the most the 90-min student budget holds at the 2.65 min an
   # epoch lead_dfl_narrow took here (63.7 min for 24): does a longer schedule raise the plateau the
   # 24-epoch rows reach from epoch 18 on (val mAP@0.5:0.95 within 0.003 of their last)? Yes:
-  # test 0.986 / 0.925 (val 0.986 / 0.926), the best student on both, in 88.9 fit min.
+  # test 0.986 / 0.925 (val 0.983 / 0.926, epoch 28 of 32), the best student on both, in 88.9 fit min.
   - name: lead_dfl_narrow_32_epochs
     configs: [edge_student.yaml]
     max_epochs: 32
