@@ -727,7 +727,8 @@ def edgenavmamba_student_dfl(pretrained: bool = False, **kwargs) -> EdgeNavMamba
 def edgenavmamba_student_dfl_narrow(pretrained: bool = False, **kwargs) -> EdgeNavMamba:
     """The DFL student with stage 4 at 192 channels in place of 256: 581,492 params, under the
     moonshot's 645k, as accurate on test mAP@0.5:0.95 at 24 epochs (``lead_dfl_narrow`` in
-    recipes/leads.yaml; stage 4 holds most of the parameters and few of the MACs)."""
+    recipes/leads.yaml; stage 4 holds most of the parameters and few of the MACs), and the most
+    accurate student at 32 (``lead_dfl_narrow_32_epochs``)."""
     args = {**_STUDENT, "dims": (32, 64, 128, 192), **_NOSSM_STRIDE4, **_DFL, **kwargs}
     return _create_edgenavmamba("edgenavmamba_student_dfl_narrow", pretrained, **args)
 

@@ -143,8 +143,9 @@ runs:
   # KL of each side's 16 bins at T 10 against the DFL teacher's (val mAP@0.5:0.95 0.934 against
   # the student's 0.921), weighted as the DFL term. The teacher runs in the last 6 epochs only
   # (kd_start_epoch 18, as late_kl), which fits the 90-min student budget: about 48 minutes from
-  # labels, then about 6.4 an epoch (late_kl's 2.4x a labels epoch), 86 in all. Its control is recipes/leads.yaml's lead_dfl_narrow (seed 0,
-  # the same recipe and epochs from labels alone). Not trained yet.
+  # labels, then about 6.4 an epoch (late_kl's 2.4x a labels epoch), 86 in all. Its control is
+  # recipes/leads.yaml's lead_dfl_narrow (seed 0, the same recipe and epochs from labels alone).
+  # Not trained yet.
   - name: edge_student_narrow_late_ld
     configs: [student.yaml, recipes/converging.yaml]
     overrides:
