@@ -84,7 +84,7 @@ runs:
   # above lead_dfl's 0.918) in 63.7 fit min: as accurate at 79% of the parameters.
   - name: lead_dfl_narrow
     configs: [edge_student.yaml]
-    overrides: {<<: *dfl, model.init_args.model_kwargs: {use_ssm: false, head_stride: 4, head_box_bins: 16, dims: [32, 64, 128, 192]}}
+    overrides: &dfl_narrow {<<: *dfl, model.init_args.model_kwargs: {use_ssm: false, head_stride: 4, head_box_bins: 16, dims: [32, 64, 128, 192]}}
   # Task-aligned assignment (TOOD / YOLOv8) with CIoU on the DFL head, the peer's pairing: one change
   # on the shipped DFL row. At the recipe study's 6 epochs it scored +0.003 / +0.003 over centre
   # sampling with GIoU (recipe_task_aligned). Not trained yet.
@@ -98,9 +98,9 @@ runs:
   - name: lead_dfl_narrow_32_epochs
     configs: [edge_student.yaml]
     max_epochs: 32
-    overrides: {<<: *dfl, model.init_args.model_kwargs: {use_ssm: false, head_stride: 4, head_box_bins: 16, dims: [32, 64, 128, 192]}}
+    overrides: *dfl_narrow
   - name: lead_dfl_narrow_32_epochs  # its spread at seeds 1 and 2: the moonshot's candidate to ship
     configs: [edge_student.yaml]
     max_epochs: 32
-    overrides: {<<: *dfl, model.init_args.model_kwargs: {use_ssm: false, head_stride: 4, head_box_bins: 16, dims: [32, 64, 128, 192]}}
+    overrides: *dfl_narrow
     seeds: [1, 2]  # lead_dfl_narrow_32_epochs_seed1, lead_dfl_narrow_32_epochs_seed2
